@@ -1,0 +1,44 @@
+<?xml version="1.0" encoding="UTF-8" ?>
+<!--
+  dsposer_ros default Fast DDS profile (Fast DDS 2.14, ROS 2 Jazzy): every participant talks UDPv4 on
+  127.0.0.1 only. No shared memory, no multicast, no other interface. Used by the demo, the tests, CI
+  and the benchmarks through FASTRTPS_DEFAULT_PROFILES_FILE (see dsposer_ros/dds.py). Do not combine
+  it with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST: rmw_fastrtps then adds its own transports.
+  To use a real network instead, set DSPOSER_DDS_PROFILE=system (or the path of your own profile).
+-->
+<dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <profiles>
+    <transport_descriptors>
+      <transport_descriptor>
+        <transport_id>dsposer_loopback_udp</transport_id>
+        <type>UDPv4</type>
+        <interfaceWhiteList>
+          <address>127.0.0.1</address>
+        </interfaceWhiteList>
+        <!-- Discovery is unicast to the initial peers below: cover enough participant ids for a
+             whole graph plus test processes (the default covers 4). -->
+        <maxInitialPeersRange>32</maxInitialPeersRange>
+      </transport_descriptor>
+    </transport_descriptors>
+
+    <participant profile_name="dsposer_loopback" is_default_profile="true">
+      <rtps>
+        <userTransports>
+          <transport_id>dsposer_loopback_udp</transport_id>
+        </userTransports>
+        <useBuiltinTransports>false</useBuiltinTransports>
+        <builtin>
+          <metatrafficUnicastLocatorList>
+            <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
+          </metatrafficUnicastLocatorList>
+          <initialPeersList>
+            <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
+          </initialPeersList>
+        </builtin>
+        <defaultUnicastLocatorList>
+          <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
+        </defaultUnicastLocatorList>
+      </rtps>
+    </participant>
+  </profiles>
+</dds>

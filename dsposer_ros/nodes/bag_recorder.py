@@ -1,0 +1,139 @@
+"""Bag recorder: writes chosen topics (or every topic it discovers) to a new rosbag2 MCAP bag.
+
+Messages are stored as the raw CDR bytes that arrived, so a play -> record round trip is
+byte-identical. The log time is the node's clock at reception: with use_sim_time it is the
+player's /clock, so replayed bags keep their timeline. The QoS of each subscription follows the
+publishers' (best effort if any publisher is), as `ros2 bag record` does.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from rclpy.node import Node
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    QoSProfile,
+    ReliabilityPolicy,
+)
+
+from dsposer_ros.bags.io import BagWriter
+from dsposer_ros.errors import DsposerError
+from dsposer_ros.ros.diagnostics import DiagnosticsReporter
+from dsposer_ros.ros.msg_types import message_class
+from dsposer_ros.ros.node_main import run_node
+from dsposer_ros.ros.params import declare, steady_timer
+
+# Never worth recording: the graph's own chatter.
+SKIPPED_TOPICS = ("/rosout", "/parameter_events")
+
+
+class BagRecorder(Node):
+    def __init__(self) -> None:
+        super().__init__("bag_recorder")
+        self.output = declare(self, "output", "", "New bag folder to write (must not exist).")
+        self.topics = declare(
+            self, "topics", [], "Topics to record; empty records every topic seen.",
+            string_array=True,
+        )
+        self.overwrite = declare(self, "overwrite", False, "Replace an existing bag at output.")
+        self.discovery_period_s = declare(
+            self, "discovery_period_s", 0.5, "How often to look for new topics.", min_value=0.05
+        )
+        self.max_messages = declare(
+            self, "max_messages", 0, "Stop after this many messages (0: never).", min_value=0
+        )
+        self.diagnostics = DiagnosticsReporter(self)
+        self.exit_code = 0
+        self._recorded_topics: dict[str, object] = {}
+        self._writer: BagWriter | None = None
+        self._done = False
+        if not self.output:
+            self._fail("parameter 'output' is empty: where should the bag go?")
+            return
+        try:
+            self._writer = BagWriter(Path(self.output), overwrite=self.overwrite)
+        except DsposerError as err:
+            self._fail(str(err))
+            return
+        self.get_logger().info(
+            f"recording {self.topics or 'every topic'} to {self.output}"
+        )
+        self._discover()
+        steady_timer(self, self.discovery_period_s, self._discover)
+
+    def _fail(self, text: str) -> None:
+        self.diagnostics.error(text)
+        self.exit_code = 1
+        self._done = True
+
+    def finished(self) -> bool:
+        return self._done
+
+    def _discover(self) -> None:
+        wanted = set(self.topics)
+        for topic, types in self.get_topic_names_and_types():
+            if topic in self._recorded_topics or topic in SKIPPED_TOPICS:
+                continue
+            if wanted and topic not in wanted:
+                continue
+            if len(types) != 1:
+                self.diagnostics.drop("topic with several types", topic)
+                continue
+            self._subscribe(topic, types[0])
+
+    def _qos_for(self, topic: str) -> QoSProfile:
+        infos = self.get_publishers_info_by_topic(topic)
+        best_effort = any(i.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT for i in infos)
+        latched = bool(infos) and all(
+            i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos
+        )
+        reliability = ReliabilityPolicy.BEST_EFFORT if best_effort else ReliabilityPolicy.RELIABLE
+        return QoSProfile(
+            history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=reliability,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
+        )
+
+    def _subscribe(self, topic: str, msgtype: str) -> None:
+        assert self._writer is not None
+        try:
+            cls = message_class(msgtype)
+            self._writer.add_topic(topic, msgtype)
+        except DsposerError as err:
+            self.diagnostics.drop("type not recordable", f"{topic}: {err}")
+            self._recorded_topics[topic] = None
+            return
+
+        def on_message(data: bytes, topic: str = topic) -> None:
+            self._write(topic, data)
+
+        self._recorded_topics[topic] = self.create_subscription(
+            cls, topic, on_message, self._qos_for(topic), raw=True
+        )
+        self.get_logger().info(f"recording {topic} ({msgtype})")
+
+    def _write(self, topic: str, data: bytes) -> None:
+        if self._writer is None or self._done:
+            return
+        self._writer.write_raw(topic, data, self.get_clock().now().nanoseconds)
+        self.diagnostics.count("recorded")
+        if self.max_messages and self.diagnostics.counts["recorded"] >= self.max_messages:
+            self._done = True
+
+    def close(self) -> None:
+        if self._writer is not None:
+            self._writer.close()
+            self.get_logger().info(
+                f"wrote {self.diagnostics.counts['recorded']} messages to {self.output}"
+            )
+            self._writer = None
+
+
+def main(args: list[str] | None = None) -> None:
+    sys.exit(run_node(BagRecorder, args))
+
+
+if __name__ == "__main__":
+    main()
