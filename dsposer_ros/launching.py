@@ -19,6 +19,7 @@ from typing import Any
 
 from dsposer_ros.dds import apply_dds_environment
 from dsposer_ros.errors import DsposerError
+from dsposer_ros.resources import find_resource
 
 
 def ros_arg(value: Any) -> str:
@@ -39,6 +40,14 @@ def executable(name: str) -> str:
     if found is None:
         raise DsposerError(f"executable {name} not found (is dsposer_ros installed?)")
     return found
+
+
+def default_params_file(program: str) -> Path | None:
+    """config/<program>.yaml of this package, if there is one."""
+    try:
+        return find_resource(f"config/{program}.yaml")
+    except DsposerError:
+        return None
 
 
 @dataclass
@@ -83,6 +92,8 @@ class ProcessGraph:
     ) -> NodeProcess:
         name = name or program
         cmd = [executable(program), "--ros-args"]
+        if params_file is None:
+            params_file = default_params_file(program)
         if params_file is not None:
             cmd += ["--params-file", str(params_file)]
         for key, value in (params or {}).items():

@@ -3,11 +3,11 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from helpers.sample_bags import BASE_NS, PERIOD_NS, write_sample_bag
 from mcap.reader import make_reader
 
 from dsposer_ros.bags.io import BagReader, BagWriter, deserialize
 from dsposer_ros.errors import BagError
-from test.bags.bag_samples import BASE_NS, PERIOD_NS, write_sample_bag
 
 
 def test_write_then_read_round_trip(tmp_path: Path) -> None:
@@ -71,7 +71,7 @@ def test_truncated_bag_is_a_clear_error(tmp_path: Path) -> None:
 def test_corrupt_bag_is_a_clear_error(tmp_path: Path) -> None:
     bag = tmp_path / "garbage.mcap"
     bag.write_bytes(b"\x89MCAP0\r\n" + b"\x00\x17" * 500)
-    with pytest.raises(BagError, match="garbage.mcap"):
+    with pytest.raises(BagError, match=r"garbage\.mcap"):
         with BagReader(bag) as reader:
             list(reader.messages())
 

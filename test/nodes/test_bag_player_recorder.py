@@ -4,9 +4,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from helpers.sample_bags import write_sample_bag
+
 from dsposer_ros.bags.io import BagReader
 from dsposer_ros.launching import ProcessGraph
-from test.bags.bag_samples import write_sample_bag
 
 TOPICS = ["/hmd/pose", "/hands/device"]
 

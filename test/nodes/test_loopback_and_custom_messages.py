@@ -8,13 +8,13 @@ from pathlib import Path
 
 import numpy as np
 from dsposer_msgs.msg import BodyPose, HandObservation, HandObservations, ImputedHandTrajectory
+from helpers.sample_bags import write_sample_bag
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 
 from dsposer_ros.bags.io import BagReader
 from dsposer_ros.launching import ProcessGraph, wait_until
 from dsposer_ros.netcheck import shared_memory_files, udp_sockets
-from test.bags.bag_samples import write_sample_bag
 
 CUSTOM_TOPICS = ["/hands/observations", "/hands/imputed", "/body/pose"]
 

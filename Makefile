@@ -1,0 +1,22 @@
+# The two commands of the README, and what they stand on.
+#   make demo   set everything up, then replay the bundled bag through the whole graph
+#   make test   set everything up, then ruff + the test suite
+VENV ?= .venv
+BIN := $(VENV)/bin
+
+.PHONY: setup demo test lint clean
+
+setup:
+	@bash scripts/setup.sh
+
+demo: setup
+	$(BIN)/dsposer demo --out out/demo
+
+lint: setup
+	$(BIN)/ruff check .
+
+test: lint
+	$(BIN)/python -m pytest -q
+
+clean:
+	rm -rf out build

@@ -1,0 +1,18 @@
+# Imputation node (dsposer_ros/nodes/imputation.py). Every parameter is declared with a description:
+# `ros2 param describe /imputation <name>` on a native install.
+/**:
+  ros__parameters:
+    model_dir: ""                 # empty: the bundled models/hand_imputer
+    world_frame: world
+    frame_rate_hz: 30.0           # the model's frame rate (Bandai mocap: 30 fps)
+    window: 0                     # T_w frames; 0 = the model's (40)
+    stride: 20                    # T_s: publish every 20 frames (the paper's one-sample setting)
+    min_frames: 10                # publish partial windows once 10 frames exist
+    max_hand_latency_s: 0.2       # wait this long for a frame's hands before treating them unseen
+    max_gap_s: 0.5                # longer gaps in the head stream reset the window
+    threads: 2
+    head_topic: /hmd/pose
+    hands_topic: /hands/observations
+    output_topic: /hands/imputed
+    autostart: true
+    retry_configure_s: 5.0

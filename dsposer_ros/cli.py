@@ -1,0 +1,145 @@
+"""The `dsposer` command: demo, bag tools, converters, training, evaluation and benchmarks.
+
+Sub-commands that run ROS nodes give them the project's DDS environment (loopback unless
+DSPOSER_DDS_PROFILE says otherwise). Heavy imports happen inside each sub-command.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import os
+import sys
+from pathlib import Path
+
+from dsposer_ros.errors import DsposerError
+
+# Sub-commands that are another module's own command line: name -> (module, help).
+DELEGATED = {
+    "train-imputer": ("dsposer_ros.training.train_imputer", "train the hand imputation ensemble"),
+    "export-imputer": ("dsposer_ros.training.export_imputer", "export a checkpoint to ONNX"),
+    "evaluate-imputer": ("dsposer_ros.evaluation.imputation", "evaluate imputation on a split"),
+    "bench-imputer": ("dsposer_ros.evaluation.bench_imputer", "time the imputer in onnxruntime"),
+    "bench-detection": ("dsposer_ros.detection.bench", "time hand detection per frame"),
+    "data-stats": ("dsposer_ros.data.stats", "visibility statistics of the motion data"),
+    "make-bags": ("dsposer_ros.bags.converters.make_bundled", "rebuild the bundled bags"),
+}
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from dsposer_ros.demo import run_demo
+
+    summary = run_demo(
+        bag=args.bag, out_dir=args.out, rate=args.rate, mode=args.mode, model_dir=args.model
+    )
+    print(summary)
+    return 0
+
+
+def _cmd_info(args: argparse.Namespace) -> int:
+    from dsposer_ros.bags.io import BagReader
+
+    with BagReader(args.bag) as bag:
+        duration = (bag.end_time_ns - bag.start_time_ns) / 1e9
+        print(f"bag:       {args.bag}")
+        print(f"duration:  {duration:.3f} s")
+        print(f"messages:  {bag.message_count}")
+        for info in sorted(bag.topics().values(), key=lambda i: i.topic):
+            print(f"  {info.topic:<32} {info.msgtype:<40} {info.count:>7}")
+    return 0
+
+
+def _exec_node(program: str, ros_args: list[str]) -> int:
+    from dsposer_ros.dds import apply_dds_environment
+    from dsposer_ros.launching import executable
+
+    apply_dds_environment()
+    path = executable(program)
+    os.execv(path, [path, "--ros-args", *ros_args])
+    return 0  # not reached
+
+
+def _cmd_play(args: argparse.Namespace) -> int:
+    from dsposer_ros.launching import ros_arg
+
+    params = {"bag": str(args.bag), "rate": args.rate, "loop": args.loop}
+    if args.topics:
+        params["topics"] = args.topics
+    return _exec_node(
+        "bag_player", [a for k, v in params.items() for a in ("-p", f"{k}:={ros_arg(v)}")]
+    )
+
+
+def _cmd_record(args: argparse.Namespace) -> int:
+    from dsposer_ros.launching import ros_arg
+
+    params = {"output": str(args.output), "use_sim_time": args.use_sim_time}
+    if args.topics:
+        params["topics"] = args.topics
+    return _exec_node(
+        "bag_recorder", [a for k, v in params.items() for a in ("-p", f"{k}:={ros_arg(v)}")]
+    )
+
+
+def _cmd_convert(args: argparse.Namespace) -> int:
+    from dsposer_ros.bags.converters.cli import run_convert
+
+    run_convert(args.kind, args.rest)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="dsposer", description=__doc__.split("\n\n")[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    demo = sub.add_parser("demo", help="replay a bundled bag through the whole graph")
+    demo.add_argument("--bag", type=Path, default=None, help="bag to replay (default: bundled)")
+    demo.add_argument("--out", type=Path, default=Path("out/demo"), help="result folder")
+    demo.add_argument("--rate", type=float, default=1.0, help="playback speed (<= 0: max)")
+    demo.add_argument("--mode", default="simulated_fov", help="hand_detection mode")
+    demo.add_argument("--model", type=Path, default=None, help="imputation model folder")
+    demo.set_defaults(func=_cmd_demo)
+
+    info = sub.add_parser("info", help="topics, types and counts of a bag")
+    info.add_argument("bag", type=Path)
+    info.set_defaults(func=_cmd_info)
+
+    play = sub.add_parser("play", help="play a bag (like ros2 bag play)")
+    play.add_argument("bag", type=Path)
+    play.add_argument("--rate", type=float, default=1.0)
+    play.add_argument("--loop", action="store_true")
+    play.add_argument("--topics", nargs="*", default=[])
+    play.set_defaults(func=_cmd_play)
+
+    record = sub.add_parser("record", help="record topics to a new bag (like ros2 bag record)")
+    record.add_argument("output", type=Path)
+    record.add_argument("--topics", nargs="*", default=[])
+    record.add_argument("--use-sim-time", action="store_true")
+    record.set_defaults(func=_cmd_record)
+
+    convert = sub.add_parser("convert", help="convert a recording to a bag: bvh, amass, egoexo")
+    convert.add_argument("kind", choices=["bvh", "amass", "egoexo"])
+    convert.add_argument("rest", nargs=argparse.REMAINDER, help="arguments of the converter")
+    convert.set_defaults(func=_cmd_convert)
+
+    for name, (_, help_text) in DELEGATED.items():
+        sub.add_parser(name, help=help_text, add_help=False)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> None:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] in DELEGATED:
+        module = importlib.import_module(DELEGATED[argv[0]][0])
+        sys.argv = [f"dsposer {argv[0]}", *argv[1:]]
+        sys.exit(module.main(argv[1:]))
+    args = build_parser().parse_args(argv)
+    try:
+        sys.exit(args.func(args))
+    except DsposerError as err:
+        print(f"dsposer {args.command}: error: {err}", file=sys.stderr)
+        sys.exit(1)
+
+
+if __name__ == "__main__":
+    main()

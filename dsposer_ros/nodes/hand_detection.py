@@ -1,0 +1,172 @@
+"""Hand detection node: whatever the headset sees of the hands -> /hands/observations.
+
+Modes (parameter `mode`):
+- `simulated_fov`: ground-truth hands of a recording (/ground_truth/hands) gated by the headset's
+  field of view (cone and/or camera rectangle), as the datasets do. Source SIMULATED_FOV.
+- `device`: the headset's own hand tracking (/hands/device), gated by confidence and optionally by
+  the field of view. Source DEVICE_TRACKING.
+- `video`: hands detected in the egocentric camera image and lifted to 3D (see
+  dsposer_ros/nodes/video_hands.py). Source EGOCENTRIC_VIDEO.
+Every output frame carries both hands, visible or not, stamped like its input.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections import deque
+
+import numpy as np
+from dsposer_msgs.msg import HandObservation, HandObservations
+from geometry_msgs.msg import PoseStamped
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+
+from dsposer_ros.detection.fov_gate import FovGate, HeadPoseBuffer
+from dsposer_ros.ros.conversions import pose_stamped_to_numpy, pose_to_numpy, stamp_ns
+from dsposer_ros.ros.diagnostics import DiagnosticsReporter
+from dsposer_ros.ros.node_main import run_node
+from dsposer_ros.ros.params import declare
+from dsposer_ros.signals.visibility import FovConfig, RectFov
+
+MODES = ("simulated_fov", "device", "video")
+
+
+class HandDetectionNode(Node):
+    def __init__(self) -> None:
+        super().__init__("hand_detection")
+        self.mode = declare(self, "mode", "simulated_fov", f"One of {', '.join(MODES)}.")
+        self.world_frame = declare(self, "world_frame", "world", "Frame of every pose.")
+        self.head_topic = declare(self, "head_topic", "/hmd/pose", "Head pose input.")
+        self.output_topic = declare(self, "output_topic", "/hands/observations", "Output.")
+        self.cone_deg = declare(
+            self, "fov.cone_deg", 90.0, "Full angle of the visibility cone; <= 0 disables it.",
+            max_value=360.0,
+        )
+        self.rect_h_deg = declare(
+            self, "fov.camera_horizontal_deg", 0.0,
+            "Camera rectangle, full horizontal angle; 0 disables the rectangle.", min_value=0.0,
+        )
+        self.rect_v_deg = declare(
+            self, "fov.camera_vertical_deg", 0.0, "Camera rectangle, full vertical angle.",
+            min_value=0.0,
+        )
+        self.rect_pitch_deg = declare(
+            self, "fov.camera_pitch_down_deg", 0.0, "Camera tilt below the headset's forward axis."
+        )
+        self.head_tolerance_s = declare(
+            self, "head_tolerance_s", 0.02, "Largest stamp difference between hands and head pose.",
+            min_value=0.0,
+        )
+        self.min_confidence = declare(
+            self, "device.min_confidence", 0.5, "Device hands below this are not visible.",
+            min_value=0.0, max_value=1.0,
+        )
+        self.device_fov = declare(
+            self, "device.apply_fov", False, "Also gate device hands by the field of view."
+        )
+        self.diagnostics = DiagnosticsReporter(self)
+        self.exit_code = 0
+        rect = None
+        if self.rect_h_deg > 0 and self.rect_v_deg > 0:
+            rect = RectFov(self.rect_h_deg, self.rect_v_deg, pitch_down_deg=self.rect_pitch_deg)
+        self.gate = FovGate(FovConfig(self.cone_deg if self.cone_deg > 0 else None, rect))
+        self.heads = HeadPoseBuffer()
+        reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
+        self.publisher = self.create_publisher(HandObservations, self.output_topic, reliable)
+        self.create_subscription(
+            PoseStamped, self.head_topic, self._on_head, qos_profile_sensor_data
+        )
+        # Hands that arrived before the head pose of their stamp wait here (bounded).
+        self._waiting: deque[HandObservations] = deque(maxlen=64)
+        if self.mode == "simulated_fov":
+            topic = declare(self, "input_topic", "/ground_truth/hands", "Ground-truth hands.")
+            self.create_subscription(HandObservations, topic, self._on_world_hands, reliable)
+        elif self.mode == "device":
+            topic = declare(self, "input_topic", "/hands/device", "Device hand tracking.")
+            self.create_subscription(HandObservations, topic, self._on_world_hands, reliable)
+        elif self.mode == "video":
+            from dsposer_ros.nodes.video_hands import VideoHandSource
+
+            self.video = VideoHandSource(self, self.heads, self._publish)
+        else:
+            self.diagnostics.error(f"unknown mode {self.mode!r}; expected one of {MODES}")
+            self.exit_code = 2
+        self.get_logger().info(f"mode {self.mode} -> {self.output_topic}")
+
+    def finished(self) -> bool:
+        return self.exit_code == 2
+
+    def _on_head(self, msg: PoseStamped) -> None:
+        if msg.header.frame_id and msg.header.frame_id != self.world_frame:
+            self.diagnostics.drop("head pose in the wrong frame", msg.header.frame_id)
+            return
+        if not self.heads.add(*pose_stamped_to_numpy(msg)):
+            self.diagnostics.drop("head pose not finite")
+            return
+        while self._waiting:
+            if not self._gate_world_hands(self._waiting[0]):
+                break
+            self._waiting.popleft()
+
+    def _on_world_hands(self, msg: HandObservations) -> None:
+        if msg.header.frame_id and msg.header.frame_id != self.world_frame:
+            self.diagnostics.drop("hands in the wrong frame", msg.header.frame_id)
+            return
+        if self._waiting or not self._gate_world_hands(msg):
+            if len(self._waiting) == self._waiting.maxlen:
+                self.diagnostics.drop("hands waited too long for a head pose")
+            self._waiting.append(msg)
+
+    def _gate_world_hands(self, msg: HandObservations) -> bool:
+        """Publish the gated hands; False if they must wait for a newer head pose."""
+        stamp = stamp_ns(msg.header.stamp)
+        tolerance = int(self.head_tolerance_s * 1e9)
+        head = self.heads.nearest(stamp, tolerance)
+        hands = [msg.left, msg.right]
+        positions = np.array([pose_to_numpy(h.wrist_pose)[0] for h in hands])
+        known = np.array([h.visible for h in hands]) & np.isfinite(positions).all(axis=1)
+        if self.mode == "device":
+            known &= np.array([h.confidence >= self.min_confidence for h in hands])
+            source = HandObservation.SOURCE_DEVICE_TRACKING
+            gate = self.device_fov
+        else:
+            source = HandObservation.SOURCE_SIMULATED_FOV
+            gate = True
+        if gate:
+            if head is None:
+                newest = self.heads.newest_stamp_ns
+                if newest is None or newest < stamp + tolerance:
+                    return False  # the head pose for this stamp may still come
+                self.diagnostics.drop("no head pose near the hands' stamp")
+                return True
+            known &= self.gate.visible(head[0], head[1], np.nan_to_num(positions))
+        out = HandObservations(header=msg.header)
+        out.left, out.right = (
+            _observed(h, bool(v), source) for h, v in zip(hands, known, strict=True)
+        )
+        self._publish(out, int(known.sum()))
+        return True
+
+    def _publish(self, msg: HandObservations, n_visible: int) -> None:
+        self.publisher.publish(msg)
+        self.diagnostics.count("frames")
+        self.diagnostics.count(f"frames with {n_visible} hands visible")
+
+
+def _observed(hand: HandObservation, visible: bool, source: int) -> HandObservation:
+    if not visible:
+        out = HandObservation(visible=False, source=source)
+        out.wrist_pose.orientation.w = 1.0
+        return out
+    return HandObservation(
+        visible=True, confidence=hand.confidence if hand.confidence > 0 else 1.0, source=source,
+        wrist_pose=hand.wrist_pose, has_orientation=hand.has_orientation, keypoints=hand.keypoints,
+    )
+
+
+def main(args: list[str] | None = None) -> None:
+    sys.exit(run_node(HandDetectionNode, args))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,191 @@
+"""Imputation node: head pose + sparse hand observations -> imputed hand trajectories.
+
+Subscribes /hmd/pose (geometry_msgs/PoseStamped) and /hands/observations
+(dsposer_msgs/HandObservations), assembles frames at the model's frame rate, keeps a sliding window
+of T_w frames and, every T_s frames, runs the MAE ensemble (onnxruntime) and publishes
+/hands/imputed (dsposer_msgs/ImputedHandTrajectory: mean, aleatoric and epistemic variance,
+observed mask) plus /hands/imputed/markers for RViz / Foxglove. A lifecycle node: the model is
+loaded in on_configure; bad input is dropped and reported, never fatal.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+from dsposer_msgs.msg import HandObservations, ImputedHandTrajectory
+from geometry_msgs.msg import PoseStamped
+from rclpy.lifecycle import LifecycleState, TransitionCallbackReturn
+from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from visualization_msgs.msg import MarkerArray
+
+from dsposer_ros.errors import DsposerError
+from dsposer_ros.inference.frame_sync import FrameAssembler, SlidingWindow, StreamEvents
+from dsposer_ros.inference.imputer import HandTrajectoryImputer
+from dsposer_ros.resources import find_resource
+from dsposer_ros.ros.conversions import (
+    hand_observations_to_numpy,
+    imputed_trajectory_msg,
+    pose_stamped_to_numpy,
+    stamp_ns,
+)
+from dsposer_ros.ros.lifecycle import AutostartLifecycleNode
+from dsposer_ros.ros.markers import imputed_hand_markers
+from dsposer_ros.ros.node_main import run_node
+from dsposer_ros.ros.params import declare
+
+
+class ImputationNode(AutostartLifecycleNode):
+    def __init__(self) -> None:
+        super().__init__("imputation")
+        self.model_dir = declare(
+            self, "model_dir", "", "Folder with hand_imputer.onnx/.json; empty: the bundled model."
+        )
+        self.world_frame = declare(self, "world_frame", "world", "Frame of every input and output.")
+        self.frame_rate_hz = declare(
+            self, "frame_rate_hz", 30.0, "Model frame rate; faster head poses are decimated.",
+            min_value=1.0,
+        )
+        self.window = declare(
+            self, "window", 0, "Window length T_w in frames (0: the model's).", min_value=0
+        )
+        self.stride = declare(self, "stride", 20, "Publish every T_s frames.", min_value=1)
+        self.min_frames = declare(
+            self, "min_frames", 10, "Publish partial windows once this many frames exist.",
+            min_value=1,
+        )
+        self.max_hand_latency_s = declare(
+            self, "max_hand_latency_s", 0.2,
+            "Wait this long (head time) for a frame's hand observation before treating it unseen.",
+            min_value=0.0,
+        )
+        self.max_gap_s = declare(
+            self, "max_gap_s", 0.5, "A longer gap in the head stream resets the window.",
+            min_value=0.0,
+        )
+        self.threads = declare(self, "threads", 2, "onnxruntime intra-op threads.", min_value=1)
+        self.head_topic = declare(self, "head_topic", "/hmd/pose", "Head pose input.")
+        self.hands_topic = declare(self, "hands_topic", "/hands/observations", "Hands input.")
+        self.output_topic = declare(self, "output_topic", "/hands/imputed", "Imputed output.")
+        self.imputer: HandTrajectoryImputer | None = None
+        self.exit_code = 0
+
+    # -- lifecycle -------------------------------------------------------------------------
+
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        try:
+            path = Path(self.model_dir) if self.model_dir else find_resource("models/hand_imputer")
+            self.imputer = HandTrajectoryImputer.from_directory(path, threads=self.threads)
+        except DsposerError as err:
+            self.diagnostics.error(f"cannot load the imputation model: {err}")
+            return TransitionCallbackReturn.FAILURE
+        self.diagnostics.clear_error()
+        length = self.window or self.imputer.window
+        if length > self.imputer.window:
+            self.get_logger().warning(
+                f"window {length} > the model's {self.imputer.window}; using {self.imputer.window}"
+            )
+            length = self.imputer.window
+        self.assembler = FrameAssembler(
+            self.frame_rate_hz, self.max_hand_latency_s, self.max_gap_s, max_pending=8 * length
+        )
+        self.sliding = SlidingWindow(
+            length, self.stride, self.imputer.hand_dimensions, min(self.min_frames, length)
+        )
+        reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
+        self.trajectory_pub = self.create_lifecycle_publisher(
+            ImputedHandTrajectory, self.output_topic, reliable
+        )
+        self.marker_pub = self.create_lifecycle_publisher(
+            MarkerArray, f"{self.output_topic}/markers", QoSProfile(depth=5)
+        )
+        self.create_subscription(
+            PoseStamped, self.head_topic, self._on_head, qos_profile_sensor_data
+        )
+        self.create_subscription(HandObservations, self.hands_topic, self._on_hands, reliable)
+        self.diagnostics.set_value("model", str(path))
+        self.diagnostics.set_value("window", length)
+        self.get_logger().info(
+            f"model {path}: {self.imputer.ensemble_size} members, T_w={length}, "
+            f"T_s={self.stride}, {self.imputer.hand_representation}"
+        )
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.get_logger().info("active")
+        return super().on_activate(state)
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.imputer = None
+        return TransitionCallbackReturn.SUCCESS
+
+    # -- callbacks -------------------------------------------------------------------------
+
+    def _frame_ok(self, frame_id: str) -> bool:
+        if frame_id and frame_id != self.world_frame:
+            self.diagnostics.drop("wrong frame_id", f"{frame_id!r}, expected {self.world_frame!r}")
+            return False
+        return True
+
+    def _on_head(self, msg: PoseStamped) -> None:
+        if self.imputer is None or not self._frame_ok(msg.header.frame_id):
+            return
+        stamp, position, quat = pose_stamped_to_numpy(msg)
+        self.diagnostics.count("head poses")
+        self._handle(self.assembler.add_head(stamp, position, quat))
+
+    def _on_hands(self, msg: HandObservations) -> None:
+        if self.imputer is None or not self._frame_ok(msg.header.frame_id):
+            return
+        visible, hands, problems = hand_observations_to_numpy(msg, self.imputer.hand_dimensions)
+        for problem in problems:
+            self.diagnostics.drop(problem)
+        self.diagnostics.count("hand observations")
+        self._handle(self.assembler.add_hands(stamp_ns(msg.header.stamp), visible, hands))
+
+    def _handle(self, events: StreamEvents) -> None:
+        for reason in events.drops:
+            self.diagnostics.drop(reason)
+        for reason in events.resets:
+            self.get_logger().warning(f"window reset: {reason}")
+            self.diagnostics.count("resets")
+            self.sliding.reset()
+        for frame in events.frames:
+            self.sliding.push(frame)
+            self.diagnostics.count("frames")
+            if self.sliding.due():
+                self._impute_and_publish()
+
+    def _impute_and_publish(self) -> None:
+        assert self.imputer is not None
+        stamps, head, hands, visible = self.sliding.arrays()
+        try:
+            result = self.imputer.impute(head, hands, visible)
+        except DsposerError as err:
+            self.diagnostics.drop("inference failed", str(err))
+            return
+        msg = imputed_trajectory_msg(
+            stamps, result.mean, result.aleatoric, result.epistemic, result.observed,
+            frame_id=self.world_frame, representation=self.imputer.hand_representation,
+            dimension_names=self.imputer.dimension_names,
+            ensemble_size=self.imputer.ensemble_size,
+        )
+        self.trajectory_pub.publish(msg)
+        self.marker_pub.publish(
+            imputed_hand_markers(msg.header, result.mean, result.total, result.observed)
+        )
+        self.diagnostics.count("windows published")
+        self.diagnostics.set_value(
+            "mean total sigma of imputed positions (cm)",
+            f"{100 * float(np.sqrt(result.total[..., :3][~result.observed].mean())):.1f}"
+            if (~result.observed).any() else "-",
+        )
+
+
+def main(args: list[str] | None = None) -> None:
+    sys.exit(run_node(ImputationNode, args))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,47 @@
+"""Lifecycle nodes that bring themselves up (ros2 lifecycle / a lifecycle manager may be absent).
+
+With `autostart` the node configures and activates itself at start; when configuring fails (a
+missing or broken model file) it stays alive, reports the error on its log and /diagnostics, and
+tries again every `retry_configure_s` seconds, so dropping the file in place brings it up.
+"""
+
+from __future__ import annotations
+
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+
+from dsposer_ros.ros.diagnostics import DiagnosticsReporter
+from dsposer_ros.ros.params import declare, steady_timer
+
+PRIMARY_UNCONFIGURED = 1
+PRIMARY_INACTIVE = 2
+
+
+class AutostartLifecycleNode(LifecycleNode):
+    def __init__(self, name: str) -> None:
+        super().__init__(name)
+        self.autostart = declare(self, "autostart", True, "Configure and activate at start.")
+        self.retry_configure_s = declare(
+            self, "retry_configure_s", 5.0, "Retry a failed configure this often (s); 0: never.",
+            min_value=0.0,
+        )
+        self.diagnostics = DiagnosticsReporter(self)
+        self._retry_timer = None
+        if self.autostart:
+            self._retry_timer = steady_timer(self, 0.01, self._bring_up)
+
+    def _bring_up(self) -> None:
+        if self._retry_timer is not None:
+            self._retry_timer.cancel()
+        state = self._state_machine.current_state[0]
+        if state == PRIMARY_UNCONFIGURED:
+            self.trigger_configure()
+            state = self._state_machine.current_state[0]
+        if state == PRIMARY_INACTIVE:
+            self.trigger_activate()
+            return
+        if self.retry_configure_s > 0:
+            self._retry_timer = steady_timer(self, self.retry_configure_s, self._bring_up)
+
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.diagnostics.error(f"lifecycle error in state {state.label}")
+        return TransitionCallbackReturn.SUCCESS

@@ -1,0 +1,137 @@
+"""The imputation node across processes: layout, streaming, bad input, missing model."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+from dsposer_msgs.msg import HandObservation, HandObservations, ImputedHandTrajectory
+from geometry_msgs.msg import PoseStamped
+from helpers.ros_probe import Probe, diagnostics_of, level, stamped, values
+
+from dsposer_ros.launching import ProcessGraph
+from dsposer_ros.resources import find_resource
+from dsposer_ros.ros.conversions import hand_observation, imputed_trajectory_to_numpy, numpy_to_pose
+
+PERIOD_NS = 33_333_333
+BASE_NS = 1_700_000_000_000_000_000
+
+
+@pytest.fixture(scope="module")
+def model_dir() -> Path:
+    """The bundled model, or another one named by DSPOSER_IMPUTER_MODEL."""
+    return Path(os.environ.get("DSPOSER_IMPUTER_MODEL") or find_resource("models/hand_imputer"))
+
+
+def head_msg(i: int, t0: int = BASE_NS) -> PoseStamped:
+    msg = PoseStamped()
+    msg.pose = numpy_to_pose(np.array([0.5 + 0.01 * i, 0.0, 1.6]))
+    return stamped(msg, t0 + i * PERIOD_NS)
+
+
+def hands_msg(i: int, visible: tuple[bool, bool], t0: int = BASE_NS) -> HandObservations:
+    msg = HandObservations()
+    quat = np.array([0.0, 0.0, 0.0, 1.0])
+    pos = [np.array([0.8 + 0.01 * i, 0.2, 1.1]), np.array([0.8 + 0.01 * i, -0.2, 1.1])]
+    msg.left, msg.right = (
+        hand_observation(v, p, quat, source=HandObservation.SOURCE_SIMULATED_FOV)
+        for v, p in zip(visible, pos, strict=True)
+    )
+    return stamped(msg, t0 + i * PERIOD_NS)
+
+
+def start_imputation(graph: ProcessGraph, model: Path) -> object:
+    return graph.start("imputation", {"model_dir": str(model), "retry_configure_s": 0.5})
+
+
+def test_publishes_decodable_windows_every_stride(tmp_path, rclpy_context, model_dir) -> None:
+    probe = Probe(rclpy_context)
+    heads = probe.publisher(PoseStamped, "/hmd/pose")
+    hands = probe.publisher(HandObservations, "/hands/observations")
+    out = probe.collect(ImputedHandTrajectory, "/hands/imputed")
+    with ProcessGraph(tmp_path / "logs") as graph:
+        node = start_imputation(graph, model_dir)
+        assert probe.wait_for_subscribers(), node.log()
+        visible = [(i % 10 < 3, i % 7 == 0) for i in range(70)]
+        for i in range(70):
+            heads.publish(head_msg(i))
+            hands.publish(hands_msg(i, visible[i]))
+            probe.spin_for(0.005)
+        assert probe.spin_until(lambda: len(out) >= 3, 20), node.log()
+        assert node.popen.poll() is None
+    first, last = out[0], out[-1]
+    assert len(first.stamps) == 20 and len(last.stamps) == 40  # partial window, then full
+    assert first.hand_dimensions == len(first.dimension_names) and first.ensemble_size >= 2
+    assert first.header.frame_id == "world"
+    arrays = imputed_trajectory_to_numpy(last)
+    assert arrays["mean"].shape == (40, 2, first.hand_dimensions)
+    assert (arrays["aleatoric"] > 0).all() and (arrays["epistemic"] >= 0).all()
+    frames = (arrays["stamps_ns"] - BASE_NS) // PERIOD_NS
+    assert np.array_equal(frames, np.arange(20, 60))
+    assert np.array_equal(arrays["observed"], np.array(visible)[20:60])
+
+
+def test_bad_input_is_dropped_reported_and_survived(tmp_path, rclpy_context, model_dir) -> None:
+    probe = Probe(rclpy_context)
+    heads = probe.publisher(PoseStamped, "/hmd/pose")
+    hands = probe.publisher(HandObservations, "/hands/observations")
+    out = probe.collect(ImputedHandTrajectory, "/hands/imputed")
+    diags = probe.collect(DiagnosticArray, "/diagnostics")
+    with ProcessGraph(tmp_path / "logs") as graph:
+        node = start_imputation(graph, model_dir)
+        assert probe.wait_for_subscribers(), node.log()
+        for i in range(25):
+            heads.publish(head_msg(i))
+            if i == 5:
+                bad = head_msg(i)
+                bad.pose.position.x = float("nan")
+                heads.publish(bad)
+                heads.publish(head_msg(i))  # duplicate stamp
+                wrong = head_msg(i)
+                wrong.header.frame_id = "map"
+                heads.publish(wrong)
+            nan_hands = hands_msg(i, (True, True))
+            if i == 7:
+                nan_hands.left.wrist_pose.position.y = float("inf")
+            hands.publish(nan_hands)
+            probe.spin_for(0.005)
+        # A bag loop: time jumps back; the node resets and keeps publishing.
+        for i in range(25):
+            heads.publish(head_msg(i, t0=BASE_NS - 10**9))
+            hands.publish(hands_msg(i, (False, True), t0=BASE_NS - 10**9))
+            probe.spin_for(0.005)
+        assert probe.spin_until(lambda: len(out) >= 2, 20), node.log()
+        probe.spin_until(
+            lambda: any("resets" in values(s) for s in diagnostics_of(diags, "/imputation")), 5
+        )
+        assert node.popen.poll() is None, node.log()
+    statuses = diagnostics_of(diags, "/imputation")
+    last = values(statuses[-1])
+    assert last["resets"] == "1"
+    reported = {k for s in statuses for k in values(s) if k.startswith("dropped")}
+    assert {"dropped: head pose not finite or not a rotation", "dropped: wrong frame_id",
+            "dropped: head pose out of order or duplicate",
+            "dropped: visible hand with NaN or inf"} <= reported  # fmt: skip
+    assert any(level(s) == 1 for s in statuses)
+    assert "Traceback" not in node.log()
+    after_reset = imputed_trajectory_to_numpy(out[-1])
+    assert after_reset["stamps_ns"][-1] < BASE_NS
+
+
+def test_missing_model_reports_and_keeps_serving(tmp_path, rclpy_context) -> None:
+    probe = Probe(rclpy_context)
+    diags = probe.collect(DiagnosticArray, "/diagnostics")
+    with ProcessGraph(tmp_path / "logs") as graph:
+        node = start_imputation(graph, tmp_path / "no_model_here")
+        assert probe.spin_until(
+            lambda: any(level(s) == 2 for s in diagnostics_of(diags, "/imputation")), 20
+        ), node.log()
+        probe.spin_for(1.5)  # it retries and stays up
+        assert node.popen.poll() is None
+    errors = [s for s in diagnostics_of(diags, "/imputation") if level(s) == 2]
+    assert "no_model_here" in errors[-1].message and "missing" in errors[-1].message
+    assert "Traceback" not in node.log()
+    assert node.log().count("cannot load the imputation model") >= 2
