@@ -1,0 +1,158 @@
+"""Video mode of the hand detection node: egocentric Image + CameraInfo + head pose -> hands.
+
+The camera's pose in the headset frame is a parameter (`video.camera_in_head`: x y z qx qy qz qw,
+camera body frame x forward, y left, z up); the world pose of the camera comes from the head pose
+nearest the image stamp. The hand model loads at start; if it is missing the node keeps serving,
+reports it on /diagnostics and tries again every 5 s.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from dsposer_msgs.msg import HandObservation, HandObservations
+from rclpy.node import Node
+from rclpy.qos import qos_profile_sensor_data
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image
+
+from dsposer_ros.detection.fov_gate import HeadPoseBuffer
+from dsposer_ros.detection.lift import CameraIntrinsics, optical_pose_from_body
+from dsposer_ros.errors import DsposerError
+from dsposer_ros.geometry import quat_to_matrix
+from dsposer_ros.ros.conversions import hand_observation, stamp_ns
+from dsposer_ros.ros.images import compressed_to_numpy, image_to_numpy
+from dsposer_ros.ros.params import declare, steady_timer
+
+RETRY_MODEL_S = 5.0
+
+
+class VideoHandSource:
+    def __init__(
+        self,
+        node: Node,
+        heads: HeadPoseBuffer,
+        publish: Callable[[HandObservations, int], None],
+    ) -> None:
+        self.node, self.heads, self.publish = node, heads, publish
+        self.diagnostics = node.diagnostics  # type: ignore[attr-defined]
+        self.world_frame = node.world_frame  # type: ignore[attr-defined]
+        image_topic = declare(node, "video.image_topic", "/camera/image_raw", "Camera images.")
+        info_topic = declare(
+            node, "video.camera_info_topic", "/camera/camera_info", "Camera intrinsics."
+        )
+        compressed = declare(
+            node, "video.compressed", False, "Subscribe to <image_topic>/compressed instead."
+        )
+        pose = declare(
+            node, "video.camera_in_head", [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0],
+            "Camera body-frame pose in the headset frame: x y z qx qy qz qw.",
+        )  # fmt: skip
+        self.min_confidence = declare(
+            node, "video.min_confidence", 0.5, "Hands below this presence are not visible.",
+            min_value=0.0, max_value=1.0,
+        )  # fmt: skip
+        self.tracking = declare(node, "video.tracking", True, "Track hands between frames.")
+        self.head_tolerance_ns = int(
+            node.head_tolerance_s * 1e9  # type: ignore[attr-defined]
+        )
+        self.t_head_camera = _pose_matrix(np.asarray(pose, float))
+        self.intrinsics: CameraIntrinsics | None = None
+        self.pipeline: Any = None
+        self._load_model()
+        node.create_subscription(CameraInfo, info_topic, self._on_info, qos_profile_sensor_data)
+        if compressed:
+            node.create_subscription(
+                CompressedImage, f"{image_topic}/compressed", self._on_compressed,
+                qos_profile_sensor_data,
+            )  # fmt: skip
+        else:
+            node.create_subscription(Image, image_topic, self._on_image, qos_profile_sensor_data)
+
+    def _load_model(self) -> None:
+        from dsposer_ros.detection.hand_detector import HandKeypointDetector
+        from dsposer_ros.detection.pipeline import EgocentricHandPipeline
+
+        try:
+            detector = HandKeypointDetector.from_default()
+        except DsposerError as err:
+            self.diagnostics.error(f"hand keypoint model unavailable: {err}")
+            self._retry = steady_timer(self.node, RETRY_MODEL_S, self._retry_model)
+            return
+        self.pipeline = EgocentricHandPipeline(
+            detector, self.min_confidence, tracking=self.tracking
+        )
+        self.diagnostics.clear_error()
+
+    def _retry_model(self) -> None:
+        self._retry.cancel()
+        self._load_model()
+
+    def _on_info(self, msg: CameraInfo) -> None:
+        try:
+            self.intrinsics = CameraIntrinsics.from_camera_info(msg.k, msg.d, msg.distortion_model)
+        except DsposerError as err:
+            self.intrinsics = None
+            self.diagnostics.drop("bad camera_info", str(err))
+
+    def _on_image(self, msg: Image) -> None:
+        self._handle(msg.header, lambda: image_to_numpy(msg))
+
+    def _on_compressed(self, msg: CompressedImage) -> None:
+        self._handle(msg.header, lambda: compressed_to_numpy(msg))
+
+    def _handle(self, header: Any, decode: Callable[[], tuple[np.ndarray, str]]) -> None:
+        if self.pipeline is None:
+            self.diagnostics.drop("no hand keypoint model")
+            return
+        if self.intrinsics is None:
+            self.diagnostics.drop("no valid camera_info yet")
+            return
+        stamp = stamp_ns(header.stamp)
+        head = self.heads.nearest(stamp, self.head_tolerance_ns)
+        if head is None:
+            self.diagnostics.drop("no head pose near the image stamp")
+            return
+        try:
+            image, encoding = decode()
+            t_world_head = _pose_matrix(np.concatenate(head))
+            t_world_optical = optical_pose_from_body(t_world_head @ self.t_head_camera)
+            hands, rejected = self.pipeline.process(
+                image, encoding, self.intrinsics, t_world_optical
+            )
+        except DsposerError as err:
+            self.diagnostics.drop("image not usable", str(err))
+            return
+        for reason in rejected:
+            self.diagnostics.count(f"rejected: {reason}")
+        out = HandObservations()
+        out.header.stamp = header.stamp
+        out.header.frame_id = self.world_frame
+        seen = {h.side: h for h in hands}
+        sides = []
+        for side in (0, 1):
+            h = seen.get(side)
+            if h is None:
+                sides.append(
+                    hand_observation(False, source=HandObservation.SOURCE_EGOCENTRIC_VIDEO)
+                )
+                continue
+            sides.append(
+                hand_observation(
+                    True, h.lifted.wrist_position, h.lifted.wrist_quaternion,
+                    confidence=h.confidence, source=HandObservation.SOURCE_EGOCENTRIC_VIDEO,
+                    keypoints=h.lifted.keypoints_world,
+                )
+            )  # fmt: skip
+        out.left, out.right = sides
+        self.publish(out, len(seen))
+
+
+def _pose_matrix(xyz_quat: np.ndarray) -> np.ndarray:
+    if xyz_quat.shape != (7,) or not np.isfinite(xyz_quat).all():
+        raise DsposerError(f"a pose needs x y z qx qy qz qw, got {xyz_quat}")
+    t = np.eye(4)
+    t[:3, :3] = quat_to_matrix(xyz_quat[3:] / np.linalg.norm(xyz_quat[3:]))
+    t[:3, 3] = xyz_quat[:3]
+    return t
