@@ -117,8 +117,8 @@ def build_parser() -> argparse.ArgumentParser:
     record.add_argument("--use-sim-time", action="store_true")
     record.set_defaults(func=_cmd_record)
 
-    convert = sub.add_parser("convert", help="convert a recording to a bag: bvh, amass, egoexo")
-    convert.add_argument("kind", choices=["bvh", "amass", "egoexo"])
+    convert = sub.add_parser("convert", help="recording -> bag: bvh, bandai, amass, egoexo")
+    convert.add_argument("kind", choices=["bvh", "bandai", "amass", "egoexo"])
     convert.add_argument("rest", nargs=argparse.REMAINDER, help="arguments of the converter")
     convert.set_defaults(func=_cmd_convert)
 

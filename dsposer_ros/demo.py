@@ -15,7 +15,7 @@ from dsposer_ros.errors import DsposerError
 from dsposer_ros.launching import NodeProcess, ProcessGraph
 from dsposer_ros.resources import find_resource
 
-DEFAULT_BAG = "bags/demo_wave"
+DEFAULT_BAG = "bags/bandai_demo_hands"
 RECORDED_TOPICS = [
     "/hmd/pose",
     "/ground_truth/hands",

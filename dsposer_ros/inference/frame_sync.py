@@ -31,18 +31,27 @@ class Frame:
     visible: np.ndarray | None = None  # (2,) bool
 
 
+@dataclass(frozen=True)
+class Reset:
+    """The window must start again here (frames before it and after it do not connect)."""
+
+    reason: str
+
+
 @dataclass
 class StreamEvents:
-    """What one call produced: frames ready in stamp order, drops and resets with reasons."""
+    """What one call produced, in order: frames ready (stamp order) and resets; plus drops."""
 
-    frames: list[Frame] = field(default_factory=list)
+    ordered: list[Frame | Reset] = field(default_factory=list)
     drops: list[str] = field(default_factory=list)
-    resets: list[str] = field(default_factory=list)
 
-    def extend(self, other: StreamEvents) -> None:
-        self.frames += other.frames
-        self.drops += other.drops
-        self.resets += other.resets
+    @property
+    def frames(self) -> list[Frame]:
+        return [e for e in self.ordered if isinstance(e, Frame)]
+
+    @property
+    def resets(self) -> list[str]:
+        return [e.reason for e in self.ordered if isinstance(e, Reset)]
 
 
 @dataclass
@@ -79,7 +88,7 @@ class FrameAssembler:
         quat = quat / norm
         if self._last_head_ns is not None:
             if stamp_ns < self._last_head_ns - self.period_ns:
-                events.resets.append("time jumped backwards (bag loop or clock reset)")
+                events.ordered.append(Reset("time jumped backwards (bag loop or clock reset)"))
                 self.reset()
             elif stamp_ns <= self._last_head_ns:
                 events.drops.append("head pose out of order or duplicate")
@@ -90,8 +99,8 @@ class FrameAssembler:
             if since < 0.75 * self.period_ns:
                 return self._release(events)  # faster than the frame rate: decimate
             if since > self.max_gap_s * 1e9:
-                events.resets.append(f"gap of {since / 1e9:.2f} s in the head stream")
-                events.extend(self._flush())
+                self._flush(events)
+                events.ordered.append(Reset(f"gap of {since / 1e9:.2f} s in the head stream"))
                 self.reset()
                 self._last_head_ns = stamp_ns
         frame = Frame(stamp_ns, position, quat)
@@ -155,18 +164,17 @@ class FrameAssembler:
             frame = self._pending[0]
             if frame.visible is None and (deadline is None or frame.stamp_ns > deadline):
                 break
-            events.frames.append(self._finish(self._pending.popleft()))
+            events.ordered.append(self._finish(self._pending.popleft()))
         return events
 
-    def _flush(self) -> StreamEvents:
-        events = StreamEvents()
+    def _flush(self, events: StreamEvents) -> None:
         while self._pending:
-            events.frames.append(self._finish(self._pending.popleft()))
-        return events
+            events.ordered.append(self._finish(self._pending.popleft()))
 
     def _finish(self, frame: Frame) -> Frame:
         if frame.visible is None:
             frame.visible = np.zeros(2, dtype=bool)
+            frame.hands = np.full((2, 1), np.nan)  # not seen: no values
         self._last_released_ns = frame.stamp_ns
         return frame
 
@@ -200,8 +208,9 @@ class SlidingWindow:
         self._since_last = 0
 
     def push(self, frame: Frame) -> None:
+        if frame.hands is None or frame.visible is None:
+            raise ValueError("SlidingWindow.push needs a finished frame (FrameAssembler output)")
         head = self._head.update(frame.head_position, frame.head_quat_xyzw)
-        assert frame.hands is not None and frame.visible is not None
         hands = np.zeros((2, self.hand_dimensions))
         d = min(self.hand_dimensions, frame.hands.shape[-1])
         hands[:, :d] = np.nan_to_num(frame.hands[:, :d])

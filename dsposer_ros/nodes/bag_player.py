@@ -38,8 +38,11 @@ class BagPlayer(Node):
         )
         self.publish_clock = declare(self, "publish_clock", True, "Publish /clock from bag time.")
         self.wait_for_subscribers_s = declare(
-            self, "wait_for_subscribers_s", 0.0,
-            "Wait up to this long until every played topic has a subscriber.", min_value=0.0,
+            self,
+            "wait_for_subscribers_s",
+            0.0,
+            "Wait up to this long until every played topic has a subscriber.",
+            min_value=0.0,
         )
         self.start_delay_s = declare(
             self, "start_delay_s", 0.0, "Pause before the first message.", min_value=0.0
@@ -71,10 +74,12 @@ class BagPlayer(Node):
             if wanted and info.topic not in wanted:
                 continue
             qos = QoSProfile(
-                history=HistoryPolicy.KEEP_LAST, depth=self.queue_depth,
+                history=HistoryPolicy.KEEP_LAST,
+                depth=self.queue_depth,
                 reliability=ReliabilityPolicy.RELIABLE,
                 durability=DurabilityPolicy.TRANSIENT_LOCAL
-                if info.topic in LATCHED_TOPICS else DurabilityPolicy.VOLATILE,
+                if info.topic in LATCHED_TOPICS
+                else DurabilityPolicy.VOLATILE,
             )
             self._topic_publishers[info.topic] = self.create_publisher(
                 message_class(info.msgtype), info.topic, qos

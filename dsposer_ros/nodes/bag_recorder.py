@@ -35,7 +35,10 @@ class BagRecorder(Node):
         super().__init__("bag_recorder")
         self.output = declare(self, "output", "", "New bag folder to write (must not exist).")
         self.topics = declare(
-            self, "topics", [], "Topics to record; empty records every topic seen.",
+            self,
+            "topics",
+            [],
+            "Topics to record; empty records every topic seen.",
             string_array=True,
         )
         self.overwrite = declare(self, "overwrite", False, "Replace an existing bag at output.")
@@ -58,9 +61,7 @@ class BagRecorder(Node):
         except DsposerError as err:
             self._fail(str(err))
             return
-        self.get_logger().info(
-            f"recording {self.topics or 'every topic'} to {self.output}"
-        )
+        self.get_logger().info(f"recording {self.topics or 'every topic'} to {self.output}")
         self._discover()
         steady_timer(self, self.discovery_period_s, self._discover)
 
@@ -92,7 +93,9 @@ class BagRecorder(Node):
         )
         reliability = ReliabilityPolicy.BEST_EFFORT if best_effort else ReliabilityPolicy.RELIABLE
         return QoSProfile(
-            history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=reliability,
+            history=HistoryPolicy.KEEP_LAST,
+            depth=1000,
+            reliability=reliability,
             durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
         )
 
@@ -110,7 +113,7 @@ class BagRecorder(Node):
             self._write(topic, data)
 
         self._recorded_topics[topic] = self.create_subscription(
-            cls, topic, on_message, self._qos_for(topic), raw=True
+            cls, topic, self.diagnostics.guard(on_message), self._qos_for(topic), raw=True
         )
         self.get_logger().info(f"recording {topic} ({msgtype})")
 

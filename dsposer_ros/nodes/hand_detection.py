@@ -39,27 +39,43 @@ class HandDetectionNode(Node):
         self.head_topic = declare(self, "head_topic", "/hmd/pose", "Head pose input.")
         self.output_topic = declare(self, "output_topic", "/hands/observations", "Output.")
         self.cone_deg = declare(
-            self, "fov.cone_deg", 90.0, "Full angle of the visibility cone; <= 0 disables it.",
+            self,
+            "fov.cone_deg",
+            90.0,
+            "Full angle of the visibility cone; <= 0 disables it.",
             max_value=360.0,
         )
         self.rect_h_deg = declare(
-            self, "fov.camera_horizontal_deg", 0.0,
-            "Camera rectangle, full horizontal angle; 0 disables the rectangle.", min_value=0.0,
+            self,
+            "fov.camera_horizontal_deg",
+            0.0,
+            "Camera rectangle, full horizontal angle; 0 disables the rectangle.",
+            min_value=0.0,
         )
         self.rect_v_deg = declare(
-            self, "fov.camera_vertical_deg", 0.0, "Camera rectangle, full vertical angle.",
+            self,
+            "fov.camera_vertical_deg",
+            0.0,
+            "Camera rectangle, full vertical angle.",
             min_value=0.0,
         )
         self.rect_pitch_deg = declare(
             self, "fov.camera_pitch_down_deg", 0.0, "Camera tilt below the headset's forward axis."
         )
         self.head_tolerance_s = declare(
-            self, "head_tolerance_s", 0.02, "Largest stamp difference between hands and head pose.",
+            self,
+            "head_tolerance_s",
+            0.02,
+            "Largest stamp difference between hands and head pose.",
             min_value=0.0,
         )
         self.min_confidence = declare(
-            self, "device.min_confidence", 0.5, "Device hands below this are not visible.",
-            min_value=0.0, max_value=1.0,
+            self,
+            "device.min_confidence",
+            0.5,
+            "Device hands below this are not visible.",
+            min_value=0.0,
+            max_value=1.0,
         )
         self.device_fov = declare(
             self, "device.apply_fov", False, "Also gate device hands by the field of view."
@@ -74,16 +90,23 @@ class HandDetectionNode(Node):
         reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
         self.publisher = self.create_publisher(HandObservations, self.output_topic, reliable)
         self.create_subscription(
-            PoseStamped, self.head_topic, self._on_head, qos_profile_sensor_data
+            PoseStamped,
+            self.head_topic,
+            self.diagnostics.guard(self._on_head),
+            qos_profile_sensor_data,
         )
         # Hands that arrived before the head pose of their stamp wait here (bounded).
         self._waiting: deque[HandObservations] = deque(maxlen=64)
         if self.mode == "simulated_fov":
             topic = declare(self, "input_topic", "/ground_truth/hands", "Ground-truth hands.")
-            self.create_subscription(HandObservations, topic, self._on_world_hands, reliable)
+            self.create_subscription(
+                HandObservations, topic, self.diagnostics.guard(self._on_world_hands), reliable
+            )
         elif self.mode == "device":
             topic = declare(self, "input_topic", "/hands/device", "Device hand tracking.")
-            self.create_subscription(HandObservations, topic, self._on_world_hands, reliable)
+            self.create_subscription(
+                HandObservations, topic, self.diagnostics.guard(self._on_world_hands), reliable
+            )
         elif self.mode == "video":
             from dsposer_ros.nodes.video_hands import VideoHandSource
 
@@ -159,8 +182,12 @@ def _observed(hand: HandObservation, visible: bool, source: int) -> HandObservat
         out.wrist_pose.orientation.w = 1.0
         return out
     return HandObservation(
-        visible=True, confidence=hand.confidence if hand.confidence > 0 else 1.0, source=source,
-        wrist_pose=hand.wrist_pose, has_orientation=hand.has_orientation, keypoints=hand.keypoints,
+        visible=True,
+        confidence=hand.confidence if hand.confidence > 0 else 1.0,
+        source=source,
+        wrist_pose=hand.wrist_pose,
+        has_orientation=hand.has_orientation,
+        keypoints=hand.keypoints,
     )
 
 

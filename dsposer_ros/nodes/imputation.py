@@ -21,7 +21,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from visualization_msgs.msg import MarkerArray
 
 from dsposer_ros.errors import DsposerError
-from dsposer_ros.inference.frame_sync import FrameAssembler, SlidingWindow, StreamEvents
+from dsposer_ros.inference.frame_sync import FrameAssembler, Reset, SlidingWindow, StreamEvents
 from dsposer_ros.inference.imputer import HandTrajectoryImputer
 from dsposer_ros.resources import find_resource
 from dsposer_ros.ros.conversions import (
@@ -44,7 +44,10 @@ class ImputationNode(AutostartLifecycleNode):
         )
         self.world_frame = declare(self, "world_frame", "world", "Frame of every input and output.")
         self.frame_rate_hz = declare(
-            self, "frame_rate_hz", 30.0, "Model frame rate; faster head poses are decimated.",
+            self,
+            "frame_rate_hz",
+            30.0,
+            "Model frame rate; faster head poses are decimated.",
             min_value=1.0,
         )
         self.window = declare(
@@ -52,16 +55,24 @@ class ImputationNode(AutostartLifecycleNode):
         )
         self.stride = declare(self, "stride", 20, "Publish every T_s frames.", min_value=1)
         self.min_frames = declare(
-            self, "min_frames", 10, "Publish partial windows once this many frames exist.",
+            self,
+            "min_frames",
+            10,
+            "Publish partial windows once this many frames exist.",
             min_value=1,
         )
         self.max_hand_latency_s = declare(
-            self, "max_hand_latency_s", 0.2,
+            self,
+            "max_hand_latency_s",
+            0.2,
             "Wait this long (head time) for a frame's hand observation before treating it unseen.",
             min_value=0.0,
         )
         self.max_gap_s = declare(
-            self, "max_gap_s", 0.5, "A longer gap in the head stream resets the window.",
+            self,
+            "max_gap_s",
+            0.5,
+            "A longer gap in the head stream resets the window.",
             min_value=0.0,
         )
         self.threads = declare(self, "threads", 2, "onnxruntime intra-op threads.", min_value=1)
@@ -101,9 +112,14 @@ class ImputationNode(AutostartLifecycleNode):
             MarkerArray, f"{self.output_topic}/markers", QoSProfile(depth=5)
         )
         self.create_subscription(
-            PoseStamped, self.head_topic, self._on_head, qos_profile_sensor_data
+            PoseStamped,
+            self.head_topic,
+            self.diagnostics.guard(self._on_head),
+            qos_profile_sensor_data,
         )
-        self.create_subscription(HandObservations, self.hands_topic, self._on_hands, reliable)
+        self.create_subscription(
+            HandObservations, self.hands_topic, self.diagnostics.guard(self._on_hands), reliable
+        )
         self.diagnostics.set_value("model", str(path))
         self.diagnostics.set_value("window", length)
         self.get_logger().info(
@@ -147,12 +163,13 @@ class ImputationNode(AutostartLifecycleNode):
     def _handle(self, events: StreamEvents) -> None:
         for reason in events.drops:
             self.diagnostics.drop(reason)
-        for reason in events.resets:
-            self.get_logger().warning(f"window reset: {reason}")
-            self.diagnostics.count("resets")
-            self.sliding.reset()
-        for frame in events.frames:
-            self.sliding.push(frame)
+        for event in events.ordered:
+            if isinstance(event, Reset):
+                self.get_logger().warning(f"window reset: {event.reason}")
+                self.diagnostics.count("resets")
+                self.sliding.reset()
+                continue
+            self.sliding.push(event)
             self.diagnostics.count("frames")
             if self.sliding.due():
                 self._impute_and_publish()
@@ -166,8 +183,13 @@ class ImputationNode(AutostartLifecycleNode):
             self.diagnostics.drop("inference failed", str(err))
             return
         msg = imputed_trajectory_msg(
-            stamps, result.mean, result.aleatoric, result.epistemic, result.observed,
-            frame_id=self.world_frame, representation=self.imputer.hand_representation,
+            stamps,
+            result.mean,
+            result.aleatoric,
+            result.epistemic,
+            result.observed,
+            frame_id=self.world_frame,
+            representation=self.imputer.hand_representation,
             dimension_names=self.imputer.dimension_names,
             ensemble_size=self.imputer.ensemble_size,
         )
@@ -179,7 +201,8 @@ class ImputationNode(AutostartLifecycleNode):
         self.diagnostics.set_value(
             "mean total sigma of imputed positions (cm)",
             f"{100 * float(np.sqrt(result.total[..., :3][~result.observed].mean())):.1f}"
-            if (~result.observed).any() else "-",
+            if (~result.observed).any()
+            else "-",
         )
 
 

@@ -61,14 +61,20 @@ class VideoHandSource:
         self.intrinsics: CameraIntrinsics | None = None
         self.pipeline: Any = None
         self._load_model()
-        node.create_subscription(CameraInfo, info_topic, self._on_info, qos_profile_sensor_data)
+        node.create_subscription(
+            CameraInfo, info_topic, self.diagnostics.guard(self._on_info), qos_profile_sensor_data
+        )
         if compressed:
             node.create_subscription(
-                CompressedImage, f"{image_topic}/compressed", self._on_compressed,
+                CompressedImage,
+                f"{image_topic}/compressed",
+                self.diagnostics.guard(self._on_compressed),
                 qos_profile_sensor_data,
-            )  # fmt: skip
+            )
         else:
-            node.create_subscription(Image, image_topic, self._on_image, qos_profile_sensor_data)
+            node.create_subscription(
+                Image, image_topic, self.diagnostics.guard(self._on_image), qos_profile_sensor_data
+            )
 
     def _load_model(self) -> None:
         from dsposer_ros.detection.hand_detector import HandKeypointDetector

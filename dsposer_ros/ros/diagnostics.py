@@ -7,8 +7,12 @@ level, and logs each drop reason once, then every 100th time, so bad input canno
 
 from __future__ import annotations
 
+import functools
 import time
+import traceback
 from collections import Counter
+from collections.abc import Callable
+from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
@@ -56,6 +60,23 @@ class DiagnosticsReporter:
     def error(self, text: str) -> None:
         self._node.get_logger().error(text)
         self._problem(ERROR, text)
+
+    def guard(self, callback: Callable[..., None]) -> Callable[..., None]:
+        """The callback, made unable to kill the node: an exception becomes an ERROR on
+        /diagnostics and one logged traceback per kind (it is a bug to fix, not input to drop)."""
+
+        @functools.wraps(callback)
+        def guarded(*args: Any) -> None:
+            try:
+                callback(*args)
+            except Exception as err:
+                kind = f"{getattr(callback, '__name__', 'callback')}: {type(err).__name__}"
+                self.counts[f"internal errors ({kind})"] += 1
+                if self.counts[f"internal errors ({kind})"] == 1:
+                    self._node.get_logger().error(traceback.format_exc())
+                self._problem(ERROR, f"internal error in {kind}: {err}")
+
+        return guarded
 
     def clear_error(self) -> None:
         self._last_problem_level = OK

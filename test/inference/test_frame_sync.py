@@ -109,3 +109,17 @@ def test_sliding_window_stride_and_length() -> None:
     assert not np.isnan(hand_arr).any()
     # Velocity of the head features is per frame.
     assert np.allclose(head[1:, 15], 0.01)
+
+
+def test_gap_releases_old_frames_before_the_reset() -> None:
+    a = FrameAssembler(max_hand_latency_s=10.0)  # frames wait for hands that never come
+    for i in range(5):
+        a.add_head(i * PERIOD, np.zeros(3), IDENTITY)
+    ev = a.add_head(100 * PERIOD, np.zeros(3), IDENTITY)
+    kinds = [type(e).__name__ for e in ev.ordered]
+    assert kinds == ["Frame"] * 5 + ["Reset"]
+    window = SlidingWindow(length=40, stride=1, hand_dimensions=9)
+    for frame in ev.frames:
+        window.push(frame)  # frames never seen still push (all hands invisible)
+    _, _, hand_arr, visible = window.arrays()
+    assert not visible.any() and np.isfinite(hand_arr).all()
