@@ -1,6 +1,6 @@
 # A TFMessage-only tf2_msgs for machines whose ROS 2 comes from PyPI, where tf2_msgs is missing.
-# On a native Jazzy install the real tf2_msgs exists: colcon skips this package (COLCON_IGNORE is
-# not used so the pip setup can build it; see README) and nothing here is needed.
+# On a native Jazzy install the real tf2_msgs exists: COLCON_IGNORE makes colcon skip this folder,
+# and scripts/setup.sh builds it with plain cmake only where no tf2_msgs is installed.
 cmake_minimum_required(VERSION 3.8)
 project(tf2_msgs)
 
