@@ -19,16 +19,19 @@ class UdpSocket(NamedTuple):
     port: int
 
 
-def _socket_inodes(pid: int) -> set[int]:
-    inodes: set[int] = set()
+def _fd_targets(pid: int) -> list[str]:
+    """What each open file descriptor of the process points at (fds closed meanwhile skipped)."""
+    targets = []
     for fd in Path(f"/proc/{pid}/fd").iterdir():
         try:
-            target = os.readlink(fd)
+            targets.append(os.readlink(fd))
         except OSError:
             continue
-        if target.startswith("socket:["):
-            inodes.add(int(target[8:-1]))
-    return inodes
+    return targets
+
+
+def _socket_inodes(pid: int) -> set[int]:
+    return {int(t[8:-1]) for t in _fd_targets(pid) if t.startswith("socket:[")}
 
 
 def _decode(hex_address: str, family: str) -> tuple[str, int]:
@@ -65,11 +68,5 @@ def shared_memory_files(pid: int) -> list[str]:
         names.update(
             line.split()[-1] for line in maps.read_text().splitlines() if "/dev/shm/" in line
         )
-    for fd in Path(f"/proc/{pid}/fd").iterdir():
-        try:
-            target = os.readlink(fd)
-        except OSError:
-            continue
-        if target.startswith("/dev/shm/"):
-            names.add(target)
+    names.update(t for t in _fd_targets(pid) if t.startswith("/dev/shm/"))
     return sorted(names)

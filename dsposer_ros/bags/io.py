@@ -12,7 +12,7 @@ from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
-from typing import Any
+from typing import Any, Self
 
 from rosbags.interfaces import Connection
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
@@ -75,7 +75,25 @@ def _bag_error(path: Path, err: Exception) -> BagError:
     return BagError(f"cannot read bag {path}: {type(err).__name__}: {err}")
 
 
-class BagReader:
+class _Closing:
+    """`with` support for the reader and the writer: close on leaving the block."""
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    def close(self) -> None:
+        raise NotImplementedError
+
+
+class BagReader(_Closing):
     """Reads a rosbag2 folder (metadata.yaml + .mcap) or a single .mcap file.
 
     Every failure (missing, truncated, corrupt, unknown storage) is a BagError naming the path.
@@ -91,16 +109,6 @@ class BagReader:
         except Exception as err:
             raise _bag_error(self.path, err) from err
 
-    def __enter__(self) -> BagReader:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
     def close(self) -> None:
         self._reader.close()
@@ -148,7 +156,7 @@ class BagReader:
             yield m, deserialize(m.data, m.msgtype)
 
 
-class BagWriter:
+class BagWriter(_Closing):
     """Writes a new rosbag2 folder with one MCAP file, like `ros2 bag record -s mcap`."""
 
     def __init__(self, path: str | Path, *, overwrite: bool = False) -> None:
@@ -165,16 +173,6 @@ class BagWriter:
         except Exception as err:
             raise BagError(f"cannot create bag {self.path}: {err}") from err
 
-    def __enter__(self) -> BagWriter:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
     def close(self) -> None:
         self._writer.close()
