@@ -15,8 +15,9 @@ demo: setup
 lint: setup
 	$(BIN)/ruff check .
 
+# The set-up prepares the hand model, so its tests must run, not skip.
 test: lint
-	$(BIN)/python -m pytest -q
+	DSPOSER_REQUIRE_HAND_MODEL=1 $(BIN)/python -m pytest -q
 
 clean:
 	rm -rf out build

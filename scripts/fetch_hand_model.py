@@ -7,8 +7,9 @@ mediapipe/modules/hand_landmark/hand_landmark_full.tflite. The wheel is fetched 
 ``pip download --no-deps`` (never installed: its numpy<2 / protobuf<5 / opencv-contrib pins clash
 with the project's venv), the two files are checked against pinned SHA-256 sums, converted with
 dsposer_ros.detection.tflite_onnx (needs the ``tflite`` and ``onnx`` packages) and written with a
-manifest and the licence to the destination (default: <venv>/share/dsposer_ros/models/hand_landmarks,
-or $DSPOSER_HAND_MODEL_DIR). Idempotent: a second run with a complete destination returns at once.
+manifest and the licence to the destination (default: $DSPOSER_HAND_MODEL_DIR, else
+<venv>/share/dsposer_ros/models/hand_landmarks). Idempotent: a second run with a complete
+destination returns at once.
 
     python scripts/fetch_hand_model.py [--dest DIR] [--wheel mediapipe-0.10.21-...whl] [--force]
 """

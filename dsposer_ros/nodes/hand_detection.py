@@ -19,13 +19,13 @@ import numpy as np
 from dsposer_msgs.msg import HandObservation, HandObservations
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
 from dsposer_ros.detection.fov_gate import FovGate, HeadPoseBuffer
 from dsposer_ros.ros.conversions import pose_stamped_to_numpy, pose_to_numpy, stamp_ns
 from dsposer_ros.ros.diagnostics import DiagnosticsReporter
 from dsposer_ros.ros.node_main import run_node
 from dsposer_ros.ros.params import declare
+from dsposer_ros.ros.qos import chain_qos, sensor_qos
 from dsposer_ros.signals.visibility import FovConfig, RectFov
 
 MODES = ("simulated_fov", "device", "video")
@@ -87,13 +87,13 @@ class HandDetectionNode(Node):
             rect = RectFov(self.rect_h_deg, self.rect_v_deg, pitch_down_deg=self.rect_pitch_deg)
         self.gate = FovGate(FovConfig(self.cone_deg if self.cone_deg > 0 else None, rect))
         self.heads = HeadPoseBuffer()
-        reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
+        reliable = chain_qos()
         self.publisher = self.create_publisher(HandObservations, self.output_topic, reliable)
         self.create_subscription(
             PoseStamped,
             self.head_topic,
             self.diagnostics.guard(self._on_head),
-            qos_profile_sensor_data,
+            sensor_qos(),
         )
         # Hands that arrived before the head pose of their stamp wait here (bounded).
         self._waiting: deque[HandObservations] = deque(maxlen=64)

@@ -17,7 +17,6 @@ import numpy as np
 from dsposer_msgs.msg import HandObservations, ImputedHandTrajectory
 from geometry_msgs.msg import PoseStamped
 from rclpy.lifecycle import LifecycleState, TransitionCallbackReturn
-from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from visualization_msgs.msg import MarkerArray
 
 from dsposer_ros.errors import DsposerError
@@ -34,6 +33,7 @@ from dsposer_ros.ros.lifecycle import AutostartLifecycleNode
 from dsposer_ros.ros.markers import imputed_hand_markers
 from dsposer_ros.ros.node_main import run_node
 from dsposer_ros.ros.params import declare
+from dsposer_ros.ros.qos import chain_qos, sensor_qos
 
 
 class ImputationNode(AutostartLifecycleNode):
@@ -104,18 +104,18 @@ class ImputationNode(AutostartLifecycleNode):
         self.sliding = SlidingWindow(
             length, self.stride, self.imputer.hand_dimensions, min(self.min_frames, length)
         )
-        reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
+        reliable = chain_qos()
         self.trajectory_pub = self.create_lifecycle_publisher(
             ImputedHandTrajectory, self.output_topic, reliable
         )
         self.marker_pub = self.create_lifecycle_publisher(
-            MarkerArray, f"{self.output_topic}/markers", QoSProfile(depth=5)
+            MarkerArray, f"{self.output_topic}/markers", chain_qos(depth=5)
         )
         self.create_subscription(
             PoseStamped,
             self.head_topic,
             self.diagnostics.guard(self._on_head),
-            qos_profile_sensor_data,
+            sensor_qos(),
         )
         self.create_subscription(
             HandObservations, self.hands_topic, self.diagnostics.guard(self._on_hands), reliable

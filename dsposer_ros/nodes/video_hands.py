@@ -14,7 +14,6 @@ from typing import Any
 import numpy as np
 from dsposer_msgs.msg import HandObservation, HandObservations
 from rclpy.node import Node
-from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 
 from dsposer_ros.detection.fov_gate import HeadPoseBuffer
@@ -24,6 +23,7 @@ from dsposer_ros.geometry import quat_to_matrix
 from dsposer_ros.ros.conversions import hand_observation, stamp_ns
 from dsposer_ros.ros.images import compressed_to_numpy, image_to_numpy
 from dsposer_ros.ros.params import declare, steady_timer
+from dsposer_ros.ros.qos import sensor_qos
 
 RETRY_MODEL_S = 5.0
 
@@ -62,18 +62,18 @@ class VideoHandSource:
         self.pipeline: Any = None
         self._load_model()
         node.create_subscription(
-            CameraInfo, info_topic, self.diagnostics.guard(self._on_info), qos_profile_sensor_data
+            CameraInfo, info_topic, self.diagnostics.guard(self._on_info), sensor_qos()
         )
         if compressed:
             node.create_subscription(
                 CompressedImage,
                 f"{image_topic}/compressed",
                 self.diagnostics.guard(self._on_compressed),
-                qos_profile_sensor_data,
+                sensor_qos(),
             )
         else:
             node.create_subscription(
-                Image, image_topic, self.diagnostics.guard(self._on_image), qos_profile_sensor_data
+                Image, image_topic, self.diagnostics.guard(self._on_image), sensor_qos()
             )
 
     def _load_model(self) -> None:

@@ -101,6 +101,7 @@ def test_video_mode_survives_bad_input(tmp_path, rclpy_context) -> None:
         def until_reported(key: str, action) -> bool:
             # Sensor-data QoS is best effort: repeat the input until the node has reported it.
             def step() -> bool:
+                heads.publish(head(0))
                 action()
                 return probe.spin_until(lambda: key in reported(), 1.2)
 
@@ -125,6 +126,7 @@ def test_video_mode_survives_bad_input(tmp_path, rclpy_context) -> None:
         probe.spin_for(0.5)
 
         def black_frame_answered() -> bool:
+            heads.publish(head(0))
             images.publish(image(640, 480))  # no hand may be invented on a black frame
             return probe.spin_until(lambda: len(out) >= 1, 1.0)
 
