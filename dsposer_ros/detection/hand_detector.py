@@ -24,12 +24,13 @@ import numpy as np
 
 from dsposer_ros.detection.image import to_rgb8
 from dsposer_ros.detection.model_files import LANDMARK_ONNX, PALM_ONNX, default_model_dir
+from dsposer_ros.detection.palm import PALM_SIZE as _PALM_SIZE
+from dsposer_ros.detection.palm import box_iou, palm_anchors, weighted_nms
 from dsposer_ros.errors import DetectionError
 
 NUM_KEYPOINTS = 21
 WRIST, INDEX_MCP, MIDDLE_MCP, RING_MCP, LITTLE_MCP = 0, 5, 9, 13, 17
 
-_PALM_SIZE = 192
 _LM_SIZE = 224
 
 
@@ -126,50 +127,6 @@ class HandDetection:
         return float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])
 
 
-def _palm_anchors() -> np.ndarray:
-    """(2016, 2) anchor centres of palm_detection_full: strides 8 (2/cell) and 16 (6/cell)."""
-    out = []
-    for stride, per_cell in ((8, 2), (16, 6)):
-        n = _PALM_SIZE // stride
-        ys, xs = np.meshgrid((np.arange(n) + 0.5) / n, (np.arange(n) + 0.5) / n, indexing="ij")
-        centres = np.stack([xs.ravel(), ys.ravel()], axis=1)
-        out.append(np.repeat(centres, per_cell, axis=0))
-    return np.concatenate(out).astype(np.float32)
-
-
-def _iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """IoU of box a (4,) with boxes b (N, 4), boxes as x0, y0, x1, y1."""
-    x0 = np.maximum(a[0], b[:, 0])
-    y0 = np.maximum(a[1], b[:, 1])
-    x1 = np.minimum(a[2], b[:, 2])
-    y1 = np.minimum(a[3], b[:, 3])
-    inter = np.clip(x1 - x0, 0, None) * np.clip(y1 - y0, 0, None)
-    area = lambda r: np.clip(r[..., 2] - r[..., 0], 0, None) * np.clip(r[..., 3] - r[..., 1], 0, None)  # noqa: E731, E501
-    return inter / np.maximum(area(a) + area(b) - inter, 1e-12)
-
-
-def _weighted_nms(boxes: np.ndarray, kps: np.ndarray, scores: np.ndarray, iou_thr: float,
-                  max_out: int) -> list[tuple[np.ndarray, np.ndarray, float]]:
-    """MediaPipe-style weighted NMS: overlapping candidates are score-weighted averages."""
-    order = np.argsort(-scores)
-    boxes, kps, scores = boxes[order], kps[order], scores[order]
-    remaining = np.ones(len(scores), bool)
-    out = []
-    for i in range(len(scores)):
-        if not remaining[i]:
-            continue
-        overlap = _iou(boxes[i], boxes) > iou_thr
-        members = overlap & remaining
-        remaining &= ~members
-        w = scores[members][:, None]
-        box = (boxes[members] * w).sum(0) / w.sum()
-        kp = (kps[members] * w[:, :, None]).sum(0) / w.sum()
-        out.append((box, kp, float(scores[i])))
-        if len(out) >= max_out:
-            break
-    return out
-
-
 class HandKeypointDetector:
     """Palm detection + 21-keypoint hand landmarks with metric 3D, onnxruntime, CPU."""
 
@@ -204,7 +161,7 @@ class HandKeypointDetector:
         if sorted(o.name for o in self._lm.get_outputs()) != self._lm_out or \
                 self._palm.get_inputs()[0].shape != [1, _PALM_SIZE, _PALM_SIZE, 3]:
             raise DetectionError("hand model files do not have the expected inputs/outputs")
-        self._anchors = _palm_anchors()
+        self._anchors = palm_anchors()
         self._tracks: list[HandDetection] = []
         self._frames_since_detection = 0
         self._next_id = 0
@@ -362,7 +319,7 @@ class HandKeypointDetector:
         if not len(all_scores):
             return []
         out = []
-        for box, kp, score in _weighted_nms(np.concatenate(boxes), np.concatenate(kps),
+        for box, kp, score in weighted_nms(np.concatenate(boxes), np.concatenate(kps),
                                             all_scores, self.config.nms_iou,
                                             4 * self.config.max_hands):
             side = float(max(box[2] - box[0], box[3] - box[1]))
@@ -432,7 +389,7 @@ class HandKeypointDetector:
 
     @staticmethod
     def _overlap(a: HandDetection, b: HandDetection) -> float:
-        return float(_iou(np.array(a.bbox()), np.array([b.bbox()]))[0])
+        return float(box_iou(np.array(a.bbox()), np.array([b.bbox()]))[0])
 
     def _dedupe(self, hands: list[HandDetection]) -> list[HandDetection]:
         kept: list[HandDetection] = []

@@ -22,12 +22,18 @@ class Probe:
         self.executor.add_node(self.node)
         self.pubs: dict[str, Any] = {}
         self.received: dict[str, list[Any]] = defaultdict(list)
+        self.collected: list[str] = []
+        self.wanted: set[str] = set()
 
     def publisher(self, msg_type: Any, topic: str) -> Any:
         self.pubs[topic] = self.node.create_publisher(msg_type, topic, RELIABLE)
         return self.pubs[topic]
 
-    def collect(self, msg_type: Any, topic: str) -> list[Any]:
+    def collect(self, msg_type: Any, topic: str, wait: bool = True) -> list[Any]:
+        """Subscribe and keep what arrives; `wait`: wait_for_subscribers also waits for it."""
+        self.collected.append(topic)
+        if wait:
+            self.wanted.add(topic)
         self.node.create_subscription(
             msg_type, topic, lambda m, t=topic: self.received[t].append(m), RELIABLE
         )
@@ -45,9 +51,15 @@ class Probe:
         self.spin_until(lambda: False, seconds)
 
     def wait_for_subscribers(self, timeout_s: float = 20.0) -> bool:
-        return self.spin_until(
-            lambda: all(p.get_subscription_count() > 0 for p in self.pubs.values()), timeout_s
+        """Until the graph subscribes to every input and publishes every collected topic
+        (volatile topics lose what is sent before both ends have matched)."""
+        ok = self.spin_until(
+            lambda: all(p.get_subscription_count() > 0 for p in self.pubs.values())
+            and all(self.node.count_publishers(t) > 0 for t in self.collected if t in self.wanted),
+            timeout_s,
         )
+        self.spin_for(0.3)  # matching completes on both sides a moment apart
+        return ok
 
     def close(self) -> None:
         self.executor.shutdown()
