@@ -14,3 +14,22 @@
     device:
       min_confidence: 0.5
       apply_fov: false
+    video:                        # mode video (dsposer_ros/nodes/video_hands.py)
+      image_topic: /camera/image_raw
+      camera_info_topic: /camera/camera_info
+      compressed: false           # true: subscribe to <image_topic>/compressed (jpeg/png)
+      camera_in_head: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]  # x y z qx qy qz qw in the headset frame
+      # bags/bandai_test_egocentric: [0.1, 0.0, 0.08, 0.0, 0.300706, 0.0, 0.953717] (35 deg down)
+      min_confidence: 0.5
+      tracking: true
+      # Guided search (DSPoser Sec. 3.1): use the imputed hands to decide where to look.
+      guided: false               # subscribe to guided_topic; skip the palm detector on frames
+                                  # where both hands are confidently predicted out of view
+      guided_topic: /hands/imputed
+      guided_n_sigma: 3.0         # a predicted hand's box covers n sigma (+ 10 cm hand radius)
+      guided_max_age_s: 0.5       # older predictions are not used (whole-frame search)
+      guided_hand_speed: 1.0      # m/s: sigma grows by speed x age of the prediction
+      guided_full_search_interval: 10  # whole-frame search at least every N frames
+      guided_search_regions: false  # also search predicted boxes of hands not found last frame:
+                                    # finds more hands, ~1.5-3x the time on such frames, and can
+                                    # label a second partial detection of one hand as the other

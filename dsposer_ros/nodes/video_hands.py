@@ -4,15 +4,22 @@ The camera's pose in the headset frame is a parameter (`video.camera_in_head`: x
 camera body frame x forward, y left, z up); the world pose of the camera comes from the head pose
 nearest the image stamp. The hand model loads at start; if it is missing the node keeps serving,
 reports it on /diagnostics and tries again every 5 s.
+
+Guided search (`video.guided`, off by default): the node also subscribes to the imputed hand
+trajectories (/hands/imputed) and uses their mean and variance to skip the palm detector on frames
+where both hands are confidently outside the image and to search predicted boxes more finely
+(dsposer_ros/detection/pipeline.py: GuidedSearch). /diagnostics reports the mean detection time
+per frame (`detection ms per frame`) and the frames the guide skipped.
 """
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-from dsposer_msgs.msg import HandObservation, HandObservations
+from dsposer_msgs.msg import HandObservation, HandObservations, ImputedHandTrajectory
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 
@@ -20,10 +27,10 @@ from dsposer_ros.detection.fov_gate import HeadPoseBuffer
 from dsposer_ros.detection.lift import CameraIntrinsics, optical_pose_from_body
 from dsposer_ros.errors import DsposerError
 from dsposer_ros.geometry import quat_to_matrix
-from dsposer_ros.ros.conversions import hand_observation, stamp_ns
+from dsposer_ros.ros.conversions import hand_observation, imputed_trajectory_to_numpy, stamp_ns
 from dsposer_ros.ros.images import compressed_to_numpy, image_to_numpy
 from dsposer_ros.ros.params import declare, steady_timer
-from dsposer_ros.ros.qos import sensor_qos
+from dsposer_ros.ros.qos import chain_qos, sensor_qos
 
 RETRY_MODEL_S = 5.0
 
@@ -57,9 +64,56 @@ class VideoHandSource:
         self.head_tolerance_ns = int(
             node.head_tolerance_s * 1e9  # type: ignore[attr-defined]
         )
+        guided = declare(
+            node, "video.guided", False,
+            "Guide the hand search by /hands/imputed (skip the palm detector where no hand can be "
+            "in view, search predicted boxes finely).",
+        )  # fmt: skip
+        guided_topic = declare(
+            node, "video.guided_topic", "/hands/imputed", "Imputed hand trajectories (guided)."
+        )
+        n_sigma = declare(
+            node, "video.guided_n_sigma", 3.0,
+            "Guided: a predicted hand's box covers this many standard deviations.",
+            min_value=0.1, max_value=10.0,
+        )  # fmt: skip
+        max_age = declare(
+            node, "video.guided_max_age_s", 0.5,
+            "Guided: predictions older than this are not used (whole-frame search).",
+            min_value=0.0,
+        )  # fmt: skip
+        speed = declare(
+            node, "video.guided_hand_speed", 1.0,
+            "Guided: m/s a hand may move per second of prediction age (variance inflation).",
+            min_value=0.0,
+        )  # fmt: skip
+        regions = declare(
+            node, "video.guided_search_regions", False,
+            "Guided: also search the predicted box of a hand not found in the last frame "
+            "(finds more hands, costs a palm search on such frames).",
+        )  # fmt: skip
+        self.full_search_interval = declare(
+            node, "video.guided_full_search_interval", 10,
+            "Guided: search the whole frame at least every this many frames.",
+            min_value=1, max_value=1000,
+        )  # fmt: skip
         self.t_head_camera = _pose_matrix(np.asarray(pose, float))
         self.intrinsics: CameraIntrinsics | None = None
+        self.image_size: tuple[int, int] | None = None
         self.pipeline: Any = None
+        self.guide: Any = None
+        self._detection_s = 0.0
+        self._detection_frames = 0
+        if guided:
+            from dsposer_ros.detection.pipeline import GuidedSearch
+
+            self.guide = GuidedSearch(
+                n_sigma=n_sigma, max_age_s=max_age, hand_speed=speed, search_regions=regions
+            )
+            node.create_subscription(
+                ImputedHandTrajectory, guided_topic, self.diagnostics.guard(self._on_imputed),
+                chain_qos(),
+            )  # fmt: skip
         self._load_model()
         node.create_subscription(
             CameraInfo, info_topic, self.diagnostics.guard(self._on_info), sensor_qos()
@@ -87,8 +141,9 @@ class VideoHandSource:
             self._retry = steady_timer(self.node, RETRY_MODEL_S, self._retry_model)
             return
         self.pipeline = EgocentricHandPipeline(
-            detector, self.min_confidence, tracking=self.tracking
-        )
+            detector, self.min_confidence, tracking=self.tracking,
+            full_search_interval=self.full_search_interval,
+        )  # fmt: skip
         self.diagnostics.clear_error()
 
     def _retry_model(self) -> None:
@@ -101,6 +156,20 @@ class VideoHandSource:
         except DsposerError as err:
             self.intrinsics = None
             self.diagnostics.drop("bad camera_info", str(err))
+            return
+        self.image_size = (int(msg.width), int(msg.height))
+
+    def _on_imputed(self, msg: ImputedHandTrajectory) -> None:
+        if msg.header.frame_id and msg.header.frame_id != self.world_frame:
+            self.diagnostics.drop("imputed hands in the wrong frame", msg.header.frame_id)
+            return
+        try:
+            arrays = imputed_trajectory_to_numpy(msg)
+            self.guide.update(
+                arrays["stamps_ns"], arrays["mean"], arrays["aleatoric"] + arrays["epistemic"]
+            )
+        except (DsposerError, ValueError) as err:
+            self.diagnostics.drop("imputed hands not usable", str(err))
 
     def _on_image(self, msg: Image) -> None:
         self._handle(msg.header, lambda: image_to_numpy(msg))
@@ -124,12 +193,20 @@ class VideoHandSource:
             image, encoding = decode()
             t_world_head = _pose_matrix(np.concatenate(head))
             t_world_optical = optical_pose_from_body(t_world_head @ self.t_head_camera)
+            plan = None
+            if self.guide is not None:
+                size = self.image_size or (int(image.shape[1]), int(image.shape[0]))
+                plan = self.guide.plan(stamp, self.intrinsics, t_world_optical, size)
+            start = time.perf_counter()
             hands, rejected = self.pipeline.process(
-                image, encoding, self.intrinsics, t_world_optical
+                image, encoding, self.intrinsics, t_world_optical, plan
             )
+            self._timed(time.perf_counter() - start)
         except DsposerError as err:
             self.diagnostics.drop("image not usable", str(err))
             return
+        if self.pipeline.skipped:
+            self.diagnostics.count("guided: palm search skipped")
         for reason in rejected:
             self.diagnostics.count(f"rejected: {reason}")
         out = HandObservations()
@@ -153,6 +230,13 @@ class VideoHandSource:
             )  # fmt: skip
         out.left, out.right = sides
         self.publish(out, len(seen))
+
+    def _timed(self, seconds: float) -> None:
+        self._detection_s += seconds
+        self._detection_frames += 1
+        self.diagnostics.set_value(
+            "detection ms per frame", f"{1e3 * self._detection_s / self._detection_frames:.2f}"
+        )
 
 
 def _pose_matrix(xyz_quat: np.ndarray) -> np.ndarray:

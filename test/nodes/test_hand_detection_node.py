@@ -117,11 +117,23 @@ def test_video_mode_survives_bad_input(tmp_path, rclpy_context) -> None:
         probe.spin_for(0.3)
         bad = image(640, 480)
         bad.data = bytes(100)  # truncated
-        assert until_reported("dropped: image not usable", lambda: images.publish(bad))
-        images.publish(image(640, 480, encoding="weird42"))
+        weird = image(640, 480, encoding="weird42")
         huge = image(20000, 20000, encoding="mono8", channels=1)
         huge.data = bytes(1000)  # claims 400 Mpx
-        images.publish(huge)
+
+        def unusable() -> int:
+            statuses = diagnostics_of(diags, "/hand_detection")
+            return int(values(statuses[-1]).get("dropped: image not usable", 0)) if statuses else 0
+
+        for msg in (bad, weird, huge):
+            before = unusable()
+
+            def counted(msg=msg, before=before) -> bool:
+                heads.publish(head(0))
+                images.publish(msg)
+                return probe.spin_until(lambda: unusable() > before, 1.2)
+
+            assert probe.spin_until(counted, 20), node.log()
         images.publish(image(3000, 3000, encoding="mono8", channels=1))  # large but valid
         probe.spin_for(0.5)
 

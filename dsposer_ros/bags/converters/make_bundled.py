@@ -157,6 +157,10 @@ def main(argv: list[str] | None = None) -> int:
         benchmark(args.benchmark, args.cache_dir)
         return 0
     make_bundled(args.out, args.cache_dir)
+    from dsposer_ros.bags.converters.egocentric import DEFAULT_TAKE, convert_egocentric
+
+    convert_egocentric(DEFAULT_TAKE, args.out / "bandai_test_egocentric",
+                       cache_dir=args.cache_dir, overwrite=True)  # fmt: skip
     return 0
 
 
