@@ -1,0 +1,231 @@
+"""Hand trajectory imputation with the exported MAE ensemble (onnxruntime + numpy, no torch).
+
+    imputer = HandTrajectoryImputer.from_directory("models/hand_imputer")
+    out = imputer.impute(head, hands, visible)  # head (T, 18), hands (T, 2, D), visible (T, 2)
+    out.mean, out.aleatoric, out.epistemic      # (T, 2, D), world frame; total = ale + epi
+
+Windows shorter than the model's T_w are padded at the front by repeating their first frame, with
+the padded hands marked invisible; outputs cover only the frames given. Windows longer than T_w
+are an error (pass the newest T_w frames). Values of invisible hands are ignored (they may be NaN).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from dsposer_ros.errors import ModelError
+from dsposer_ros.inference.hand_window import (
+    HAND_DIMENSION_NAMES,
+    HEAD_DIM,
+    CanonicalisationConfig,
+    Normalisation,
+    hand_dim,
+    pad_window,
+    prepare_model_inputs,
+    restore_outputs,
+)
+
+ONNX_NAME = "hand_imputer.onnx"
+JSON_NAME = "hand_imputer.json"
+SUPPORTED_FORMAT = 1
+
+
+class InputError(ModelError, ValueError):
+    """Inputs do not fit the model (shape, dtype, NaN)."""
+
+
+@dataclass(frozen=True)
+class ImputedHands:
+    """Imputed hands over one window, world frame (metres for positions).
+
+    mean, aleatoric, epistemic: (T, 2, D) (or (B, T, 2, D) from impute_batch); variances are
+    diagonal per dimension (m^2 for positions); total variance = aleatoric + epistemic.
+    observed: (T, 2) bool, true where the hand was an input.
+    """
+
+    mean: np.ndarray
+    aleatoric: np.ndarray
+    epistemic: np.ndarray
+    observed: np.ndarray
+
+    @property
+    def total(self) -> np.ndarray:
+        return self.aleatoric + self.epistemic
+
+
+class HandTrajectoryImputer:
+    """The M-member uncertainty-aware MAE as one onnxruntime session."""
+
+    def __init__(self, onnx_path: Path, meta: dict, threads: int = 2) -> None:
+        import onnxruntime as ort
+
+        self.meta = meta
+        try:
+            self.window = int(meta["window"])
+            self.hand_representation = str(meta["hand_representation"])
+            self.hand_dimensions = int(meta["hand_dimensions"])
+            self.ensemble_size = int(meta["ensemble_size"])
+            self.norm = Normalisation.from_dict(meta["normalisation"])
+            self.canon = CanonicalisationConfig(**meta["canonicalisation"])
+            self.variance_scale = float(meta.get("variance_scale", 1.0))
+        except (KeyError, TypeError, ValueError) as err:
+            raise ModelError(f"{onnx_path.parent / JSON_NAME}: bad metadata ({err})") from err
+        if meta.get("format_version") != SUPPORTED_FORMAT:
+            raise ModelError(f"{onnx_path.parent}: format_version {meta.get('format_version')!r}"
+                             f", this code reads {SUPPORTED_FORMAT}")
+        if hand_dim(self.hand_representation) != self.hand_dimensions:
+            raise ModelError(f"{onnx_path.parent}: {self.hand_representation} needs "
+                             f"{hand_dim(self.hand_representation)} dims, metadata says "
+                             f"{self.hand_dimensions}")
+        self.dimension_names = HAND_DIMENSION_NAMES[self.hand_representation]
+        opts = ort.SessionOptions()
+        opts.intra_op_num_threads = threads
+        opts.inter_op_num_threads = 1
+        try:
+            self.session = ort.InferenceSession(str(onnx_path), opts,
+                                                providers=["CPUExecutionProvider"])
+        except Exception as err:  # onnxruntime raises its own exception types
+            raise ModelError(f"{onnx_path}: cannot load ONNX model ({err})") from err
+        self._check_graph(onnx_path)
+
+    def _check_graph(self, onnx_path: Path) -> None:
+        inputs = {i.name: i.shape for i in self.session.get_inputs()}
+        outputs = {o.name: o.shape for o in self.session.get_outputs()}
+        want_in = {"head": [self.window, HEAD_DIM], "hands": [self.window, 2, self.hand_dimensions],
+                   "visible": [self.window, 2]}
+        for name, tail in want_in.items():
+            if name not in inputs or list(inputs[name][1:]) != tail:
+                raise ModelError(f"{onnx_path}: input {name} is {inputs.get(name)}, metadata "
+                                 f"implies [batch, {', '.join(map(str, tail))}]")
+        # Output shapes are symbolic in the graph: run one dummy window to check them.
+        t, d = self.window, self.hand_dimensions
+        try:
+            outs = self.session.run(None, {"head": np.zeros((1, t, HEAD_DIM), np.float32),
+                                           "hands": np.zeros((1, t, 2, d), np.float32),
+                                           "visible": np.ones((1, t, 2), bool)})
+        except Exception as err:
+            raise ModelError(f"{onnx_path}: dummy inference failed ({err})") from err
+        want = (self.ensemble_size, 1, t, 2, d)
+        if len(outs) != 2 or any(o.shape != want for o in outs):
+            raise ModelError(f"{onnx_path}: outputs {[o.shape for o in outs]}, metadata implies "
+                             f"2 x {want}")
+        del outputs
+
+    @classmethod
+    def from_directory(cls, path: str | Path, threads: int = 2, verify_hash: bool = True
+                       ) -> HandTrajectoryImputer:
+        """Load DIR/hand_imputer.onnx + DIR/hand_imputer.json (written by export_imputer)."""
+        path = Path(path)
+        onnx_path, json_path = path / ONNX_NAME, path / JSON_NAME
+        for f in (onnx_path, json_path):
+            if not f.is_file():
+                raise ModelError(f"{path}: missing {f.name} (expected {ONNX_NAME} and {JSON_NAME})")
+        try:
+            meta = json.loads(json_path.read_text())
+        except (OSError, json.JSONDecodeError) as err:
+            raise ModelError(f"{json_path}: cannot read metadata ({err})") from err
+        if verify_hash and "onnx_sha256" in meta:
+            digest = hashlib.sha256(onnx_path.read_bytes()).hexdigest()
+            if digest != meta["onnx_sha256"]:
+                raise ModelError(f"{onnx_path}: sha256 does not match {json_path.name}; the "
+                                 "two files come from different exports")
+        return cls(onnx_path, meta, threads)
+
+    # -- inference -------------------------------------------------------------------------
+
+    def _check(self, head: np.ndarray, hands: np.ndarray, visible: np.ndarray, batched: bool
+               ) -> None:
+        lead = 2 if batched else 1
+        if head.ndim != lead + 1 or head.shape[-1] != HEAD_DIM:
+            want = "(B, T, 18)" if batched else "(T, 18)"
+            raise InputError(f"head must be {want}, got {head.shape}")
+        t_shape = head.shape[:lead]
+        d = self.hand_dimensions
+        if hands.shape != (*t_shape, 2, d):
+            raise InputError(f"hands must be {(*t_shape, 2, d)} for {self.hand_representation}, "
+                             f"got {hands.shape}")
+        if visible.shape != (*t_shape, 2):
+            raise InputError(f"visible must be {(*t_shape, 2)}, got {visible.shape}")
+        if visible.dtype != np.bool_:
+            raise InputError(f"visible must be bool, got {visible.dtype}")
+        if not np.isfinite(head).all():
+            raise InputError("head contains NaN or inf")
+        if not np.isfinite(hands[visible]).all():
+            raise InputError("a visible hand contains NaN or inf")
+        t = head.shape[lead - 1]
+        if t == 0 or t > self.window:
+            raise InputError(f"window must have 1..{self.window} frames, got {t}")
+
+    def _run(self, head_n: np.ndarray, hands_n: np.ndarray, visible: np.ndarray
+             ) -> tuple[np.ndarray, np.ndarray]:
+        mean, var = self.session.run(None, {"head": head_n, "hands": hands_n, "visible": visible})
+        return mean.astype(np.float64), var.astype(np.float64)
+
+    def impute_batch(self, head: np.ndarray | None, hands: np.ndarray, visible: np.ndarray,
+                     head_pose: np.ndarray | None = None) -> ImputedHands:
+        """Batched impute: head (B, T, 18) [or head_pose (B, T, 7)], hands (B, T, 2, D),
+        visible (B, T, 2) -> ImputedHands with (B, T, ...) arrays."""
+        head = self._head_features(head, head_pose, batched=True)
+        hands = np.asarray(hands, np.float64)
+        visible = np.asarray(visible)
+        self._check(head, hands, visible, batched=True)
+        t = head.shape[1]
+        if t < self.window:
+            padded = [pad_window(h, g, v, self.window) for h, g, v in zip(head, hands, visible,
+                                                                        strict=True)]
+            head = np.stack([p[0] for p in padded])
+            hands = np.stack([p[1] for p in padded])
+            vis_in = np.stack([p[2] for p in padded])
+        else:
+            vis_in = visible
+        head_n, hands_n, frame = prepare_model_inputs(head, hands, vis_in, self.norm, self.canon)
+        member_mean, member_var = self._run(head_n, hands_n, vis_in)
+        mean, ale, epi = restore_outputs(member_mean, member_var, self.norm, frame)
+        # one calibration factor (fitted on validation data, see evaluation.imputation) scales
+        # both variance types, hence also their sum
+        ale, epi = ale * self.variance_scale, epi * self.variance_scale
+        n_pad = self.window - t
+        return ImputedHands(mean=mean[:, n_pad:], aleatoric=ale[:, n_pad:],
+                            epistemic=epi[:, n_pad:], observed=visible.astype(bool).copy())
+
+    def impute(self, head: np.ndarray | None, hands: np.ndarray, visible: np.ndarray,
+               head_pose: np.ndarray | None = None) -> ImputedHands:
+        """Impute both hands over one window (world frame in, world frame out).
+
+        head: (T, 18) head features [6D rot, 6D rot velocity, position m, velocity m/frame] as
+        dsposer_ros.signals.tracking builds them; or None and head_pose: (T, 7) headset position
+        (m) + quaternion xyzw per frame (what /hmd/pose carries), from which the features are
+        built (the first frame then has zero velocity). Give exactly one of the two.
+        hands: (T, 2, D) hand vectors in the world frame (values of invisible frames ignored);
+        visible: (T, 2) bool. T <= window. Returns ImputedHands with (T, 2, D) arrays.
+        """
+        hands, visible = np.asarray(hands), np.asarray(visible)
+        if hands.ndim != 3 or visible.ndim != 2:
+            raise InputError(f"impute takes hands (T, 2, D), visible (T, 2); got {hands.shape}, "
+                             f"{visible.shape} (use impute_batch for batches)")
+        head_b = None if head is None else np.asarray(head)[None]
+        pose_b = None if head_pose is None else np.asarray(head_pose)[None]
+        out = self.impute_batch(head_b, hands[None], visible[None], pose_b)
+        return ImputedHands(out.mean[0], out.aleatoric[0], out.epistemic[0], out.observed[0])
+
+    @staticmethod
+    def _head_features(head: np.ndarray | None, head_pose: np.ndarray | None, batched: bool
+                       ) -> np.ndarray:
+        if (head is None) == (head_pose is None):
+            raise InputError("give exactly one of head (features) and head_pose")
+        if head is not None:
+            return np.asarray(head, np.float64)
+        from dsposer_ros.signals.tracking import head_signal_from_poses
+
+        pose = np.asarray(head_pose, np.float64)
+        if pose.ndim != (3 if batched else 2) or pose.shape[-1] != 7:
+            raise InputError(f"head_pose must be (..., T, 7) position + quaternion xyzw, got "
+                             f"{pose.shape}")
+        if not np.isfinite(pose).all():
+            raise InputError("head_pose contains NaN or inf")
+        return np.stack([head_signal_from_poses(p[:, :3], p[:, 3:]) for p in pose])

@@ -1,0 +1,53 @@
+"""Training CLI: runs, writes a self-describing checkpoint, resumes; extra masking only hides."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import torch
+
+from dsposer_ros.training.train_imputer import extra_mask, main, reveal_spans
+
+TINY = ["--data", "synthetic", "--synthetic-n", "64", "--members", "2", "--d-model", "16",
+        "--n-heads", "2", "--enc-layers", "1", "--dec-layers", "1", "--batch", "4",
+        "--eval-every", "2", "--window", "12", "--threads", "1"]
+
+
+def test_train_then_resume(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    main(["--out", str(out), "--steps", "3", *TINY])
+    ckpt = torch.load(out / "ckpt.pt", weights_only=False)
+    assert ckpt["step"] == 3
+    assert ckpt["model_config"]["n_members"] == 2 and ckpt["model_config"]["window"] == 12
+    assert set(ckpt["normalisation"]) == {"head_mean", "head_std", "hand_mean", "hand_std"}
+    w0 = ckpt["model"]["head_mean.weight"].clone()
+    main(["--out", str(out), "--steps", "5", *TINY])
+    ckpt = torch.load(out / "ckpt.pt", weights_only=False)
+    assert ckpt["step"] == 5
+    assert not torch.equal(ckpt["model"]["head_mean.weight"], w0)
+    steps = [json.loads(line)["step"] for line in (out / "log.jsonl").read_text().splitlines()]
+    assert steps == [2, 3, 4, 5]
+
+
+def test_extra_mask_only_hides() -> None:
+    g = torch.Generator().manual_seed(0)
+    vis = torch.rand(2, 50, 40, 2, generator=g) < 0.5
+    assert torch.equal(extra_mask(vis, 0.0, g), vis)
+    out = extra_mask(vis, 1.0, g)
+    assert not (out & ~vis).any()  # never reveals
+    assert out.sum() < vis.sum()
+
+
+def test_reveal_spans_only_reveals_contiguous_spans() -> None:
+    g = torch.Generator().manual_seed(1)
+    vis = torch.zeros(300, 40, 2, dtype=torch.bool)
+    assert torch.equal(reveal_spans(vis, 0.0, g), vis)
+    out = reveal_spans(vis, 1.0, g)
+    assert out.any(1).all()  # every (window, hand) got a span
+    assert (out.sum(1) <= 20).all()  # at most T/2 frames
+    # one contiguous run: at most one rising edge per (window, hand)
+    rises = (out[:, 1:] & ~out[:, :-1]).sum(1) + out[:, 0]
+    assert (rises == 1).all()
+    some = torch.rand(300, 40, 2, generator=g) < 0.3
+    assert not (some & ~reveal_spans(some, 0.5, g)).any()  # never hides
