@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from helpers.world_motion import move_world, rz
 
 from dsposer_ros.errors import DataError
 from dsposer_ros.inference.hand_window import (
@@ -15,26 +16,6 @@ from dsposer_ros.inference.hand_window import (
     pad_window,
 )
 from dsposer_ros.training.synthetic import make_windows
-
-
-def rz(a: float) -> np.ndarray:
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
-
-
-def move_world(head: np.ndarray, hands: np.ndarray, a: float, shift: np.ndarray
-               ) -> tuple[np.ndarray, np.ndarray]:
-    """Rotate the world by Rz(a) and translate by shift, feature by feature."""
-    r = rz(a)
-    h, g = head.copy(), hands.copy()
-    for sl in (slice(0, 3), slice(3, 6), slice(15, 18)):
-        h[..., sl] = head[..., sl] @ r.T
-    h[..., 12:15] = head[..., 12:15] @ r.T + shift
-    g[..., 0:3] = hands[..., 0:3] @ r.T + shift
-    if hands.shape[-1] == 9:
-        g[..., 3:6] = hands[..., 3:6] @ r.T
-        g[..., 6:9] = hands[..., 6:9] @ r.T
-    return h, g
 
 
 @pytest.mark.parametrize("hand_dim", [9, 3])

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers.world_motion import move_world, rz
 
 from dsposer_ros.errors import DsposerError, ModelError
 from dsposer_ros.inference.hand_window import (
@@ -21,23 +22,6 @@ from dsposer_ros.inference.imputer import HandTrajectoryImputer
 Windows = tuple[np.ndarray, np.ndarray, np.ndarray]
 
 
-def rz(a: float) -> np.ndarray:
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
-
-
-def move_world(head: np.ndarray, hands: np.ndarray, a: float, shift: np.ndarray
-               ) -> tuple[np.ndarray, np.ndarray]:
-    """Rotate the world by Rz(a) and translate by shift, feature by feature."""
-    r = rz(a)
-    h, g = head.copy(), hands.copy()
-    for sl in (slice(0, 3), slice(3, 6), slice(15, 18)):
-        h[..., sl] = head[..., sl] @ r.T
-    h[..., 12:15] = head[..., 12:15] @ r.T + shift
-    g[..., 0:3] = hands[..., 0:3] @ r.T + shift
-    g[..., 3:6] = hands[..., 3:6] @ r.T
-    g[..., 6:9] = hands[..., 6:9] @ r.T
-    return h, g
 
 
 def test_missing_and_mismatched_files(tiny_model_dir: Path, tmp_path: Path) -> None:
