@@ -123,7 +123,15 @@ class HandDetectionNode(Node):
         if msg.header.frame_id and msg.header.frame_id != self.world_frame:
             self.diagnostics.drop("head pose in the wrong frame", msg.header.frame_id)
             return
-        if not self.heads.add(*pose_stamped_to_numpy(msg)):
+        stamp, position, quat = pose_stamped_to_numpy(msg)
+        newest = self.heads.newest_stamp_ns
+        if newest is not None and stamp < newest:
+            # A bag loop or clock reset: hands waiting for a head pose of the old timeline
+            # would wait for ever (the buffer of head poses clears itself).
+            self.get_logger().warning("time jumped backwards: resetting")
+            self.diagnostics.count("time jumps")
+            self._waiting.clear()
+        if not self.heads.add(stamp, position, quat):
             self.diagnostics.drop("head pose not finite")
             return
         while self._waiting:

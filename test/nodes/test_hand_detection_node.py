@@ -58,6 +58,23 @@ def test_simulated_fov_gates_ground_truth(tmp_path, rclpy_context) -> None:
     assert stamps == sorted(stamps)
 
 
+def test_simulated_fov_survives_a_bag_loop(tmp_path, rclpy_context) -> None:
+    probe = Probe(rclpy_context)
+    heads = probe.publisher(PoseStamped, "/hmd/pose")
+    truth = probe.publisher(HandObservations, "/ground_truth/hands")
+    out = probe.collect(HandObservations, "/hands/observations")
+    with ProcessGraph(tmp_path / "logs") as graph:
+        node = graph.start("hand_detection", {"mode": "simulated_fov"})
+        assert probe.wait_for_subscribers(), node.log()
+        for i in [*range(10), *range(10)]:  # the second pass jumps back in time
+            truth.publish(world_hands(i))  # hands first: they wait for their head pose
+            heads.publish(head(i))
+            probe.spin_for(0.01)
+        assert probe.spin_until(lambda: len(out) >= 20, 10), node.log()
+    assert all(m.left.visible and not m.right.visible for m in out)
+    assert "time jumped backwards" in node.log()
+
+
 def test_device_hands_gated_by_confidence(tmp_path, rclpy_context) -> None:
     probe = Probe(rclpy_context)
     device = probe.publisher(HandObservations, "/hands/device")
