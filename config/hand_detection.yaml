@@ -22,6 +22,8 @@
       # bags/bandai_test_egocentric: [0.1, 0.0, 0.08, 0.0, 0.300706, 0.0, 0.953717] (35 deg down)
       min_confidence: 0.5
       tracking: true
+      publish_orientation: false  # video rotations are noisy and in the detector's hand frame:
+                                  # position only, for the imputation model hand_imputer_position
       # Guided search (DSPoser Sec. 3.1): use the imputed hands to decide where to look.
       guided: false               # subscribe to guided_topic; skip the palm detector on frames
                                   # where both hands are confidently predicted out of view

@@ -2,7 +2,8 @@
 # `ros2 param describe /imputation <name>` on a native install.
 /**:
   ros__parameters:
-    model_dir: ""                 # empty: the bundled models/hand_imputer
+    model: hand_imputer           # bundled: hand_imputer (position + 6D rotation) | hand_imputer_position
+    model_dir: ""                 # a model folder of your own; overrides `model`
     world_frame: world
     frame_rate_hz: 30.0           # the model's frame rate (Bandai mocap: 30 fps)
     window: 0                     # T_w frames; 0 = the model's (40)

@@ -51,10 +51,16 @@ def run_demo(
             {"output": str(recorded), "topics": RECORDED_TOPICS, "overwrite": True,
              "use_sim_time": True},
         )  # fmt: skip
-        graph.start("hand_detection", {"mode": mode, "use_sim_time": True})
+        detection_params: dict[str, object] = {"mode": mode, "use_sim_time": True}
+        if mode == "video":
+            detection_params.update(video_params_from_bag(source))
+        graph.start("hand_detection", detection_params)
         imputation_params: dict[str, object] = {"use_sim_time": True}
         if model_dir is not None:
             imputation_params["model_dir"] = str(model_dir)
+        elif mode == "video":
+            # Video gives wrist positions only (video.publish_orientation is off).
+            imputation_params["model"] = "hand_imputer_position"
         imputation = graph.start("imputation", imputation_params)
         _wait_for_log(imputation, "active", startup_timeout_s)
         _wait_for_log(recorder, "recording /hands/imputed", startup_timeout_s)
@@ -71,6 +77,23 @@ def run_demo(
                 raise DsposerError(f"{proc.name} crashed; log: {proc.log_path}")
     report = write_replay_report(recorded, out_dir)
     return report
+
+
+def video_params_from_bag(bag: Path) -> dict[str, object]:
+    """Video mode's camera parameters from what the bag carries: the head -> camera transform on
+    /tf and whether the images are compressed."""
+    with BagReader(bag) as reader:
+        topics = reader.topics()
+        if "/camera/image_raw/compressed" not in topics and "/camera/image_raw" not in topics:
+            raise DsposerError(f"{bag} has no /camera/image_raw(/compressed): no video")
+        params: dict[str, object] = {"video.compressed": "/camera/image_raw/compressed" in topics}
+        for _, msg in reader.decoded(["/tf"]):
+            for t in msg.transforms:
+                if t.header.frame_id == "head" and t.child_frame_id == "camera":
+                    p, q = t.transform.translation, t.transform.rotation
+                    params["video.camera_in_head"] = [p.x, p.y, p.z, q.x, q.y, q.z, q.w]
+                    return params
+    raise DsposerError(f"{bag}: no head -> camera transform on /tf; set video.camera_in_head")
 
 
 def _wait_for_log(proc: NodeProcess, text: str, timeout_s: float) -> None:

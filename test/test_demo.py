@@ -29,3 +29,16 @@ def test_demo_replays_a_bundled_bag_through_the_graph(tmp_path: Path) -> None:
     assert set(levels) >= {"/bag_player", "/hand_detection", "/imputation", "/bag_recorder"}
     assert all(level == 0 for level in levels.values()), metrics["diagnostics"]
     assert (tmp_path / "recorded" / "metadata.yaml").exists()
+
+
+def test_demo_in_video_mode_on_the_egocentric_bag(tmp_path: Path) -> None:
+    bag = find_resource("bags/bandai_test_egocentric")
+    run_demo(bag=bag, out_dir=tmp_path, rate=0.5, mode="video")
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert metrics["frames"] == 221 and metrics["windows_published"] >= 10
+    # Hands found in the composited pixels drive the imputation (see the end-to-end video test
+    # for detection accuracy; here the chain only has to carry them through).
+    assert 0.3 < metrics["left"]["visible_share"] < 0.9
+    assert 0.3 < metrics["right"]["visible_share"] < 0.95
+    levels = [d["level"] for d in metrics["diagnostics"].values()]
+    assert levels and all(level == 0 for level in levels), metrics["diagnostics"]

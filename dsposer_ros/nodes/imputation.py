@@ -39,8 +39,13 @@ from dsposer_ros.ros.qos import chain_qos, sensor_qos
 class ImputationNode(AutostartLifecycleNode):
     def __init__(self) -> None:
         super().__init__("imputation")
+        self.model = declare(
+            self, "model", "hand_imputer",
+            "Bundled model (models/<name>): hand_imputer (wrist position + 6D rotation) or "
+            "hand_imputer_position (wrist position only, e.g. hands from egocentric video).",
+        )  # fmt: skip
         self.model_dir = declare(
-            self, "model_dir", "", "Folder with hand_imputer.onnx/.json; empty: the bundled model."
+            self, "model_dir", "", "Folder with hand_imputer.onnx/.json; overrides `model`."
         )
         self.world_frame = declare(self, "world_frame", "world", "Frame of every input and output.")
         self.frame_rate_hz = declare(
@@ -86,7 +91,7 @@ class ImputationNode(AutostartLifecycleNode):
 
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         try:
-            path = Path(self.model_dir) if self.model_dir else find_resource("models/hand_imputer")
+            path = Path(self.model_dir) if self.model_dir else find_resource(f"models/{self.model}")
             self.imputer = HandTrajectoryImputer.from_directory(path, threads=self.threads)
         except DsposerError as err:
             self.diagnostics.error(f"cannot load the imputation model: {err}")

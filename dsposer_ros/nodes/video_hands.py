@@ -61,6 +61,13 @@ class VideoHandSource:
             min_value=0.0, max_value=1.0,
         )  # fmt: skip
         self.tracking = declare(node, "video.tracking", True, "Track hands between frames.")
+        # The paper drops video hand rotations as too noisy; ours are also in the detector's own
+        # hand frame (x wrist -> middle knuckle, z back of the hand), not the mocap skeleton's.
+        self.publish_orientation = declare(
+            node, "video.publish_orientation", False,
+            "Publish the lifted wrist orientation (has_orientation); off: position only, for "
+            "the position-only imputation model.",
+        )  # fmt: skip
         self.head_tolerance_ns = int(
             node.head_tolerance_s * 1e9  # type: ignore[attr-defined]
         )
@@ -223,7 +230,8 @@ class VideoHandSource:
                 continue
             sides.append(
                 hand_observation(
-                    True, h.lifted.wrist_position, h.lifted.wrist_quaternion,
+                    True, h.lifted.wrist_position,
+                    h.lifted.wrist_quaternion if self.publish_orientation else None,
                     confidence=h.confidence, source=HandObservation.SOURCE_EGOCENTRIC_VIDEO,
                     keypoints=h.lifted.keypoints_world,
                 )
