@@ -34,23 +34,32 @@ def world_hands(i: int, confidence: float = 1.0) -> HandObservations:
     return stamped(msg, BASE_NS + i * PERIOD_NS)
 
 
-def test_simulated_fov_gates_ground_truth(tmp_path, rclpy_context) -> None:
-    probe = Probe(rclpy_context)
+def replay_simulated_fov(
+    tmp_path, context, frames: list[int], hands_first: object, expected: int
+) -> tuple[list[HandObservations], str]:
+    """Publish head poses and ground-truth hands of the given frame indices (hands before the
+    head where hands_first(n) says so) to a simulated_fov node; -> its outputs and its log."""
+    probe = Probe(context)
     heads = probe.publisher(PoseStamped, "/hmd/pose")
     truth = probe.publisher(HandObservations, "/ground_truth/hands")
     out = probe.collect(HandObservations, "/hands/observations")
     with ProcessGraph(tmp_path / "logs") as graph:
         node = graph.start("hand_detection", {"mode": "simulated_fov"})
         assert probe.wait_for_subscribers(), node.log()
-        for i in range(20):
-            if i % 2:  # hands first: they must wait for the head pose of their stamp
+        for n, i in enumerate(frames):
+            if hands_first(n):  # the hands must wait for the head pose of their stamp
                 truth.publish(world_hands(i))
                 heads.publish(head(i))
             else:
                 heads.publish(head(i))
                 truth.publish(world_hands(i))
             probe.spin_for(0.01)
-        assert probe.spin_until(lambda: len(out) >= 19, 10), node.log()
+        assert probe.spin_until(lambda: len(out) >= expected, 10), node.log()
+    return list(out), node.log()
+
+
+def test_simulated_fov_gates_ground_truth(tmp_path, rclpy_context) -> None:
+    out, _ = replay_simulated_fov(tmp_path, rclpy_context, list(range(20)), lambda n: n % 2, 19)
     assert all(m.left.visible and not m.right.visible for m in out)
     assert all(m.left.source == HandObservation.SOURCE_SIMULATED_FOV for m in out)
     assert np.isclose(out[0].left.wrist_pose.position.x, IN_VIEW[0])
@@ -59,20 +68,10 @@ def test_simulated_fov_gates_ground_truth(tmp_path, rclpy_context) -> None:
 
 
 def test_simulated_fov_survives_a_bag_loop(tmp_path, rclpy_context) -> None:
-    probe = Probe(rclpy_context)
-    heads = probe.publisher(PoseStamped, "/hmd/pose")
-    truth = probe.publisher(HandObservations, "/ground_truth/hands")
-    out = probe.collect(HandObservations, "/hands/observations")
-    with ProcessGraph(tmp_path / "logs") as graph:
-        node = graph.start("hand_detection", {"mode": "simulated_fov"})
-        assert probe.wait_for_subscribers(), node.log()
-        for i in [*range(10), *range(10)]:  # the second pass jumps back in time
-            truth.publish(world_hands(i))  # hands first: they wait for their head pose
-            heads.publish(head(i))
-            probe.spin_for(0.01)
-        assert probe.spin_until(lambda: len(out) >= 20, 10), node.log()
+    frames = [*range(10), *range(10)]  # the second pass jumps back in time
+    out, log = replay_simulated_fov(tmp_path, rclpy_context, frames, lambda n: True, 20)
     assert all(m.left.visible and not m.right.visible for m in out)
-    assert "time jumped backwards" in node.log()
+    assert "time jumped backwards" in log
 
 
 def test_device_hands_gated_by_confidence(tmp_path, rclpy_context) -> None:
