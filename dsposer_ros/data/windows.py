@@ -3,7 +3,9 @@
 Split rule (fixed; never by window, so no take is in two splits):
   1. "heldout": every take whose style is in HELDOUT_STYLES ("elderly" in dataset 2, "old" in
      dataset 1): a motion style never seen in training, for the generalisation test.
-  2. otherwise by a stable hash of the take name: h = int(sha256(name)[:8], 16) % 10;
+  2. "unseen_content": every other take whose content is in UNSEEN_CONTENT (dance and fighting of
+     dataset 1): whole content families never seen in training (the leave-content-out test).
+  3. otherwise by a stable hash of the take name: h = int(sha256(name)[:8], 16) % 10;
      h == 0 -> "test", h == 1 -> "val", else "train" (about 80 / 10 / 10 %).
 "all" selects every take.
 
@@ -42,15 +44,21 @@ from dsposer_ros.signals.tracking import (
 )
 from dsposer_ros.signals.visibility import FovConfig, hands_visible
 
-SPLITS: Final = ("train", "val", "test", "heldout")
+SPLITS: Final = ("train", "val", "test", "heldout", "unseen_content")
 HELDOUT_STYLES: Final = frozenset({"elderly", "old"})
+# Motions unlike anything else in the data (no locomotion, no greeting): a model that has not seen
+# them shows whether it learnt bodies or memorised content.
+UNSEEN_CONTENT: Final = frozenset({"dance-short", "kick", "punch", "slash"})
 ALIGNMENT_FRAME_STEP: Final = 5  # subsampling of the training frames for the rig alignment
 
 
 def split_of(take_name: str) -> str:
     """The split of a take, by the rule in the module docstring."""
-    if parse_take_name(take_name).style in HELDOUT_STYLES:
+    info = parse_take_name(take_name)
+    if info.style in HELDOUT_STYLES:
         return "heldout"
+    if info.content in UNSEEN_CONTENT:
+        return "unseen_content"
     h = int(hashlib.sha256(take_name.encode("utf-8")).hexdigest()[:8], 16) % 10
     return "test" if h == 0 else "val" if h == 1 else "train"
 

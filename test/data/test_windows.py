@@ -48,6 +48,8 @@ def test_split_rule_is_by_take_and_stable() -> None:
     assert {splits[n] for n in names if "_elderly_" in n} == {"heldout"}
     assert {splits[n] for n in names if "_elderly_" not in n} <= {"train", "val", "test"}
     assert windows.split_of("dataset-1_walk_old_001") == "heldout"
+    assert windows.split_of("dataset-1_kick_normal_001") == "unseen_content"
+    assert windows.split_of("dataset-1_dance-short_old_001") == "heldout"  # style rule first
     assert splits == {n: windows.split_of(n) for n in names}  # pure function of the name
     with pytest.raises(ValueError, match="split must be one of"):
         windows.load_windows("training")
