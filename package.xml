@@ -12,6 +12,7 @@
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
@@ -29,13 +30,11 @@
   <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-opencv</exec_depend>
-  <exec_depend>python3-rosbags-pip</exec_depend>
-  <exec_depend>python3-mcap-pip</exec_depend>
   <exec_depend>python3-onnxruntime-pip</exec_depend>
+  <!-- rosdistro's rosdep/python.yaml has no keys for rosbags (run time) nor for mcap, torch and
+       onnx (tests, training): pip installs them from requirements/python.txt and dev.txt. -->
 
   <test_depend>python3-pytest</test_depend>
-  <test_depend>python3-torch-pip</test_depend>
-  <test_depend>python3-onnx-pip</test_depend>
 
   <export>
     <build_type>ament_python</build_type>
