@@ -19,10 +19,12 @@ import shutil
 import signal
 import subprocess
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pytest
+from catkin_pkg.packages import find_packages
 from dsposer_msgs.msg import HandObservations
 from geometry_msgs.msg import PoseStamped
 from helpers.ros_probe import Probe, stamped
@@ -131,22 +133,27 @@ class Workspace:
         return ["bash", "-c", f'{SOURCE} && exec "$@"', "bash", *cmd]
 
 
+@dataclass
+class Built:
+    ws: Workspace
+    listed_before_link: dict[str, str]
+    listed: dict[str, str]
+    rosdep_finds: list[str]  # what `rosdep install --from-paths src` takes as workspace packages
+
+
 @pytest.fixture(scope="module")
-def workspace(tmp_path_factory) -> dict:
+def built(tmp_path_factory) -> Built:
     if shutil.which("git") is None or not (REPO / ".git").exists():
         pytest.skip("needs a git checkout of the repository")
     ws = Workspace(tmp_path_factory.mktemp("ws"), colcon_tools())
     src = ws.root / "src"
     copy_checkout(src / "dsposer_ros")
-    found: dict = {"before_link": ws.listed()}
+    before = ws.listed()
     subprocess.run(shlex.split(LINK), cwd=src, check=True)
-    found["colcon"] = ws.listed()
-    from catkin_pkg.packages import find_packages
-
-    found["rosdep"] = sorted(p.name for p in find_packages(str(src)).values())
+    listed = ws.listed()
+    rosdep_finds = sorted(p.name for p in find_packages(str(src)).values())
     ws.colcon(BUILD, "--cmake-args", f"-DCMAKE_PROJECT_INCLUDE={src / 'dsposer_ros' / FIXUPS}")
-    found["ws"] = ws
-    return found
+    return Built(ws, before, listed, rosdep_finds)
 
 
 def test_readme_runs_these_commands() -> None:
@@ -156,17 +163,17 @@ def test_readme_runs_these_commands() -> None:
         assert command in section, command
 
 
-def test_colcon_and_rosdep_find_both_packages(workspace) -> None:
+def test_colcon_and_rosdep_find_both_packages(built: Built) -> None:
     # Without the link, crawling stops at the repository's own package.xml.
-    assert set(workspace["before_link"]) == {"dsposer_ros"}
-    assert workspace["colcon"] == {name: f"src/{name}" for name in ("dsposer_msgs", "dsposer_ros")}
+    assert set(built.listed_before_link) == {"dsposer_ros"}
+    assert built.listed == {name: f"src/{name}" for name in ("dsposer_msgs", "dsposer_ros")}
     # rosdep --from-paths src sees the same two, so --ignore-src skips dsposer_msgs; tf2_msgs
     # (for pip installs only) stays ignored.
-    assert workspace["rosdep"] == ["dsposer_msgs", "dsposer_ros"]
+    assert built.rosdep_finds == ["dsposer_msgs", "dsposer_ros"]
 
 
-def test_install_space_provides_messages_and_node(workspace) -> None:
-    ws: Workspace = workspace["ws"]
+def test_install_space_provides_messages_and_node(built: Built) -> None:
+    ws = built.ws
     install = ws.root / "install"
     assert (install / "dsposer_msgs/share/dsposer_msgs/msg/HandObservation.msg").is_file()
     result = subprocess.run(
@@ -186,11 +193,11 @@ def test_install_space_provides_messages_and_node(workspace) -> None:
     assert seen["prefix"] == str(install / "dsposer_ros")
 
 
-def test_installed_node_runs(workspace, rclpy_context) -> None:
+def test_installed_node_runs(built: Built, rclpy_context) -> None:
     """What the README's `ros2 run dsposer_ros hand_detection ...` starts (ros2cli is not on
     PyPI): <prefix>/lib/dsposer_ros/hand_detection; it must turn ground-truth hands into
     observations."""
-    ws: Workspace = workspace["ws"]
+    ws = built.ws
     program = ws.root / "install/dsposer_ros/lib/dsposer_ros/hand_detection"
     args = ["--ros-args", "--params-file", "src/dsposer_ros/config/hand_detection.yaml"]
     probe = Probe(rclpy_context)
