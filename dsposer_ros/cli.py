@@ -40,13 +40,26 @@ def _cmd_info(args: argparse.Namespace) -> int:
     from dsposer_ros.bags.io import BagReader
 
     with BagReader(args.bag) as bag:
+        problems = bag.verify()
         duration = (bag.end_time_ns - bag.start_time_ns) / 1e9
         print(f"bag:       {args.bag}")
         print(f"duration:  {duration:.3f} s")
         print(f"messages:  {bag.message_count}")
         for info in sorted(bag.topics().values(), key=lambda i: i.topic):
             print(f"  {info.topic:<32} {info.msgtype:<40} {info.count:>7}")
-    return 0
+    for problem in problems:
+        print(f"dsposer info: error: {problem}", file=sys.stderr)
+    return 1 if problems else 0
+
+
+def _cmd_reindex(args: argparse.Namespace) -> int:
+    from dsposer_ros.bags.reindex import reindex
+
+    summary, problems = reindex(args.bag)
+    print(summary)
+    for problem in problems:
+        print(f"dsposer reindex: left out: {problem}", file=sys.stderr)
+    return 1 if problems else 0
 
 
 def _exec_node(program: str, ros_args: list[str]) -> int:
@@ -104,6 +117,12 @@ def build_parser() -> argparse.ArgumentParser:
     info.add_argument("bag", type=Path)
     info.set_defaults(func=_cmd_info)
 
+    reindex = sub.add_parser(
+        "reindex", help="rewrite a bag whose recorder was killed as a finished one"
+    )
+    reindex.add_argument("bag", type=Path)
+    reindex.set_defaults(func=_cmd_reindex)
+
     play = sub.add_parser("play", help="play a bag (like ros2 bag play)")
     play.add_argument("bag", type=Path)
     play.add_argument("--rate", type=float, default=1.0)
@@ -137,7 +156,8 @@ def main(argv: list[str] | None = None) -> None:
     try:
         sys.exit(args.func(args))
     except DsposerError as err:
-        print(f"dsposer {args.command}: error: {err}", file=sys.stderr)
+        # One line, whatever the library put in the message.
+        print(f"dsposer {args.command}: error: {' '.join(str(err).split())}", file=sys.stderr)
         sys.exit(1)
 
 

@@ -14,11 +14,12 @@ import time
 
 from rclpy.duration import Duration
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, QoSProfile
 from rosgraph_msgs.msg import Clock
 
 from dsposer_ros.bags.io import BagMessage, BagReader
 from dsposer_ros.errors import DsposerError
+from dsposer_ros.ros.bag_qos import replay_profile
 from dsposer_ros.ros.diagnostics import DiagnosticsReporter
 from dsposer_ros.ros.msg_types import message_class
 from dsposer_ros.ros.node_main import run_node
@@ -57,11 +58,10 @@ class BagPlayer(Node):
         self._topic_publishers: dict[str, object] = {}
         self._clock_pub = self.create_publisher(Clock, "/clock", QoSProfile(depth=10))
         try:
-            self._reader = BagReader(self.bag_path)
+            self._reader = BagReader(self.bag_path, on_note=self.get_logger().warning)
             self._create_publishers()
         except DsposerError as err:
-            self.get_logger().error(str(err))
-            self.diagnostics.error(str(err))
+            self.diagnostics.error(str(err))  # logs it too
             self.exit_code = 1
             self._done.set()
             return
@@ -73,14 +73,9 @@ class BagPlayer(Node):
         for info in self._reader.topics().values():
             if wanted and info.topic not in wanted:
                 continue
-            qos = QoSProfile(
-                history=HistoryPolicy.KEEP_LAST,
-                depth=self.queue_depth,
-                reliability=ReliabilityPolicy.RELIABLE,
-                durability=DurabilityPolicy.TRANSIENT_LOCAL
-                if info.topic in LATCHED_TOPICS
-                else DurabilityPolicy.VOLATILE,
-            )
+            qos = replay_profile(info.offered_qos, self.queue_depth)
+            if info.topic in LATCHED_TOPICS:  # bags that did not record their QoS
+                qos.durability = DurabilityPolicy.TRANSIENT_LOCAL
             self._topic_publishers[info.topic] = self.create_publisher(
                 message_class(info.msgtype), info.topic, qos
             )

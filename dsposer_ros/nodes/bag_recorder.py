@@ -2,8 +2,14 @@
 
 Messages are stored as the raw CDR bytes that arrived, so a play -> record round trip is
 byte-identical. The log time is the node's clock at reception: with use_sim_time it is the
-player's /clock, so replayed bags keep their timeline. The QoS of each subscription follows the
-publishers' (best effort if any publisher is), as `ros2 bag record` does.
+player's /clock, so replayed bags keep their timeline. Messages that arrive before the first
+/clock (the clock still reads 0) are held and logged at the first valid clock time, so a bag
+never starts in 1970; those still held when recording stops are dropped with a warning.
+The QoS of each subscription follows the publishers' (best effort if any publisher is), and
+their offered profiles and type hash go into the bag, as `ros2 bag record` does.
+
+Every `flush_period_s` the current chunk is closed and handed to the OS: a recorder killed with
+SIGKILL loses at most that much (the readers and `dsposer reindex` recover the rest).
 """
 
 from __future__ import annotations
@@ -11,6 +17,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+import rclpy.logging
 from rclpy.node import Node
 from rclpy.qos import (
     DurabilityPolicy,
@@ -21,6 +28,7 @@ from rclpy.qos import (
 
 from dsposer_ros.bags.io import BagWriter
 from dsposer_ros.errors import DsposerError
+from dsposer_ros.ros.bag_qos import offered_qos
 from dsposer_ros.ros.diagnostics import DiagnosticsReporter
 from dsposer_ros.ros.msg_types import message_class
 from dsposer_ros.ros.node_main import run_node
@@ -28,6 +36,8 @@ from dsposer_ros.ros.params import declare, steady_timer
 
 # Never worth recording: the graph's own chatter.
 SKIPPED_TOPICS = ("/rosout", "/parameter_events")
+# At most this many messages wait for the first /clock; more are dropped (and counted).
+MAX_HELD_MESSAGES = 10_000
 
 
 class BagRecorder(Node):
@@ -48,9 +58,17 @@ class BagRecorder(Node):
         self.max_messages = declare(
             self, "max_messages", 0, "Stop after this many messages (0: never).", min_value=0
         )
+        self.flush_period_s = declare(
+            self,
+            "flush_period_s",
+            0.5,
+            "Close the chunk and flush the file this often: what a crash can lose.",
+            min_value=0.05,
+        )
         self.diagnostics = DiagnosticsReporter(self)
         self.exit_code = 0
         self._recorded_topics: dict[str, object] = {}
+        self._held: list[tuple[str, bytes]] = []
         self._writer: BagWriter | None = None
         self._done = False
         if not self.output:
@@ -64,6 +82,7 @@ class BagRecorder(Node):
         self.get_logger().info(f"recording {self.topics or 'every topic'} to {self.output}")
         self._discover()
         steady_timer(self, self.discovery_period_s, self._discover)
+        steady_timer(self, self.flush_period_s, self._flush)
 
     def _fail(self, text: str) -> None:
         self.diagnostics.error(text)
@@ -101,9 +120,17 @@ class BagRecorder(Node):
 
     def _subscribe(self, topic: str, msgtype: str) -> None:
         assert self._writer is not None
+        publishers = self.get_publishers_info_by_topic(topic)
+        type_hashes = {str(p.topic_type_hash) for p in publishers}
         try:
             cls = message_class(msgtype)
-            self._writer.add_topic(topic, msgtype)
+            self._writer.add_topic(
+                topic,
+                msgtype,
+                # A hash the publishers agree on is the one they use; else the local definition's.
+                rihs01=type_hashes.pop() if len(type_hashes) == 1 else None,
+                offered_qos=tuple(offered_qos(p.qos_profile) for p in publishers),
+            )
         except DsposerError as err:
             self.diagnostics.drop("type not recordable", f"{topic}: {err}")
             self._recorded_topics[topic] = None
@@ -120,18 +147,54 @@ class BagRecorder(Node):
     def _write(self, topic: str, data: bytes) -> None:
         if self._writer is None or self._done:
             return
-        self._writer.write_raw(topic, data, self.get_clock().now().nanoseconds)
+        now_ns = self.get_clock().now().nanoseconds
+        if now_ns == 0:  # use_sim_time and no /clock yet: no log time to give it
+            if len(self._held) < MAX_HELD_MESSAGES:
+                self._held.append((topic, data))
+            else:
+                self.diagnostics.drop("arrived before /clock, too many held", topic)
+            return
+        self._release_held(now_ns)
+        self._record(topic, data, now_ns)
+
+    def _release_held(self, now_ns: int) -> None:
+        held, self._held = self._held, []
+        for topic, data in held:
+            self._record(topic, data, now_ns)
+
+    def _record(self, topic: str, data: bytes, stamp_ns: int) -> None:
+        if self._writer is None or self._done:
+            return
+        self._writer.write_raw(topic, data, stamp_ns)
         self.diagnostics.count("recorded")
         if self.max_messages and self.diagnostics.counts["recorded"] >= self.max_messages:
             self._done = True
 
+    def _flush(self) -> None:
+        if self._writer is None:
+            return
+        now_ns = self.get_clock().now().nanoseconds
+        if self._held and now_ns != 0:
+            self._release_held(now_ns)
+        self._writer.flush()
+
     def close(self) -> None:
-        if self._writer is not None:
-            self._writer.close()
-            self.get_logger().info(
-                f"wrote {self.diagnostics.counts['recorded']} messages to {self.output}"
+        if self._writer is None:
+            return
+        # After Ctrl-C the context is gone; the node's logger would fail to publish to /rosout.
+        logger = self.get_logger() if self.context.ok() else _closing_logger(self)
+        if self._held:
+            logger.warning(
+                f"{len(self._held)} messages arrived before any /clock and were not recorded"
             )
-            self._writer = None
+        self._writer.close()
+        logger.info(f"wrote {self.diagnostics.counts['recorded']} messages to {self.output}")
+        self._writer = None
+
+
+def _closing_logger(node: Node) -> rclpy.logging.RcutilsLogger:
+    """A logger that prints like the node's but is not tied to its (shut down) /rosout."""
+    return rclpy.logging.get_logger(f"{node.get_name()}.closed")
 
 
 def main(args: list[str] | None = None) -> None:
