@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from helpers.bag_damage import mcap_file, overwrite_middle, write_chunked_bag
 from helpers.sample_bags import write_sample_bag
 
 from dsposer_ros.bags.io import BagReader
@@ -67,4 +68,14 @@ def test_missing_bag_gives_a_clear_error(tmp_path: Path) -> None:
     with ProcessGraph(tmp_path / "logs") as graph:
         player = graph.start("bag_player", {"bag": str(tmp_path / "absent")})
         assert graph.wait(player, 30) == 1
-    assert "does not exist" in player.log() and "Traceback" not in player.log()
+    assert player.log().count("does not exist") == 1 and "Traceback" not in player.log()
+
+
+def test_damaged_bag_plays_until_the_damage_then_fails(tmp_path: Path) -> None:
+    bag = write_chunked_bag(tmp_path / "damaged", chunks=6, per_chunk=20)
+    overwrite_middle(mcap_file(bag))
+    with ProcessGraph(tmp_path / "logs") as graph:
+        player = graph.start("bag_player", {"bag": str(bag), "rate": 0.0})
+        assert graph.wait(player, 30) == 1
+    log = player.log()
+    assert log.count("is corrupt") == 1 and "chunk at byte" in log and "Traceback" not in log
