@@ -5,3 +5,4 @@
     overwrite: false
     discovery_period_s: 0.5
     max_messages: 0
+    flush_period_s: 0.5           # what a SIGKILL can lose at most (the current chunk)

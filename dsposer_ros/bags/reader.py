@@ -120,7 +120,7 @@ class BagReader:
         lost = f"; skipped {index.lost_tail}" if index.lost_tail else ""
         return (
             f"{index.path} was not closed properly ({index.unfinished}): read "
-            f"{index.message_count} messages on {len(topics)} topics ({duration:.3f} s){lost}; "
+            f"{index.message_count} messages on {len(topics)} topic(s) ({duration:.3f} s){lost}; "
             f"`dsposer reindex {self.path}` rewrites it as a finished bag"
         )
 
