@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from dsposer_ros import skeleton
+from dsposer_ros.data import resample
 from dsposer_ros.data.bvh import forward_kinematics
 from dsposer_ros.errors import DataError
 from dsposer_ros.geometry import axis_angle_to_matrix, frame_change
@@ -131,21 +132,20 @@ def amass_canonical(
 ) -> tuple[np.ndarray, np.ndarray, float]:
     """Canonical joints (F, 22, 3) m, global rotations (F, 22, 3, 3) in REP 103, and the fps.
 
-    ``target_fps`` subsamples by an integer step (e.g. 120 -> 60 or 30).
+    ``target_fps`` resamples the take (any rate: data.resample, local joint rotations by slerp
+    and the root translation linearly, before the kinematics); None keeps the take's frames.
     """
-    step = 1
-    if target_fps is not None and target_fps < take.fps:
-        step = round(take.fps / target_fps)
-        if abs(take.fps / step - target_fps) > 1e-3 * target_fps:
-            raise DataError(f"{take.source}: {take.fps} fps is no integer multiple of {target_fps}")
-    poses, trans = take.poses[::step], take.trans[::step]
-    j = min(model.num_joints, poses.shape[1] // 3)
+    j = min(model.num_joints, take.poses.shape[1] // 3)
     if j < skeleton.NUM_JOINTS:
         raise DataError(f"{take.source}: poses have {j} joints, need at least 22")
+    local_r = axis_angle_to_matrix(take.poses[:, : 3 * j].reshape(-1, j, 3))
+    trans, fps = take.trans, take.fps
+    if target_fps is not None:
+        r = resample.uniform(len(trans), take.fps, target_fps)
+        local_r, trans, fps = r.rotations(local_r), r.linear(trans), float(target_fps)
     rest = model.rest_joints(take.betas)[:j]
     parents = model.parents[:j]
-    local_r = axis_angle_to_matrix(poses[:, : 3 * j].reshape(-1, j, 3))
-    local_t = np.empty((len(poses), j, 3))
+    local_t = np.empty((len(trans), j, 3))
     local_t[:, 0] = rest[0] + trans
     local_t[:, 1:] = rest[1:] - rest[parents[1:]]
     pos, rot = forward_kinematics(parents, local_t, local_r)
@@ -153,4 +153,4 @@ def amass_canonical(
     c = frame_change(up_axis, forward_axis)
     pos = np.einsum("ab,fjb->fja", c, pos)
     rot = np.einsum("ab,fjbc,dc->fjad", c, rot, c)
-    return pos, rot, take.fps / step
+    return pos, rot, fps

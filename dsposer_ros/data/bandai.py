@@ -28,6 +28,7 @@ from tqdm import tqdm
 
 from dsposer_ros.data.bvh import parse_bvh
 from dsposer_ros.data.mapping import SkeletonMapping, canonical_from_bvh, load_mapping
+from dsposer_ros.data.resample import TARGET_FPS
 from dsposer_ros.errors import DataError
 from dsposer_ros.geometry import matrix_to_quat
 from dsposer_ros.resources import REPO_ROOT
@@ -135,7 +136,7 @@ def build_source_cache(
         try:
             info = parse_take_name(name)
             motion = parse_bvh(text, source=f"{source.name}:{name}.bvh")
-            pos, rot = canonical_from_bvh(motion, mapping)
+            pos, rot = canonical_from_bvh(motion, mapping, fps=TARGET_FPS)  # any rate -> 30
         except DataError as err:
             skipped.append(f"{name}: {err}")
             tqdm.write(f"skipping {err}")
@@ -145,7 +146,7 @@ def build_source_cache(
         names.append(name)
         infos.append(info)
         lengths.append(pos.shape[0])
-        fps.append(motion.fps)
+        fps.append(TARGET_FPS)
     if not names:
         raise DataError(f"{source}: no readable takes")
     out.parent.mkdir(parents=True, exist_ok=True)

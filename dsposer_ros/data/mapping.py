@@ -9,6 +9,17 @@ the unit scale s:
 
 so a joint frame keeps its meaning relative to the body: the joint-local axes are renamed the same
 way as the world axes. A joint whose source rotation is the identity has the identity here too.
+
+Frame rate: ``canonical_from_bvh(..., fps=30)`` resamples the local pose (translations linearly,
+rotations by slerp; :mod:`dsposer_ros.data.resample`) before the kinematics, so bones keep their
+lengths at any source rate.
+
+Units: a wrong ``unit_scale`` is refused (DataError naming ``unit_scale``, the measured height and
+the value that fixes it) when the standing head is outside STANDING_HEAD_M above the feet: the
+95th percentile over frames of the head joint's height above the lowest ankle / foot joint. The
+band is wider than a head's real range so that short actors and stooped takes pass (Bandai's head
+joint sits at the top of the neck: 1.19-1.40 m per take), yet every unit mix-up (a factor of at
+least 2.54, inch vs cm) lands outside it.
 """
 
 from __future__ import annotations
@@ -16,16 +27,33 @@ from __future__ import annotations
 import hashlib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import Final, Literal
 
 import numpy as np
 import yaml
 
 from dsposer_ros import skeleton
+from dsposer_ros.data import resample
 from dsposer_ros.data.bvh import BvhMotion, forward_kinematics, local_transforms
 from dsposer_ros.errors import DataError, DsposerError
 from dsposer_ros.geometry import frame_change
 from dsposer_ros.resources import find_resource
+
+STANDING_HEAD_M: Final = (1.0, 2.2)  # accepted standing head-joint height above the feet, m
+TYPICAL_HEAD_M: Final = 1.5  # what a suggested unit_scale aims at
+# Length units met in motion files, metres per unit (CMU's ASF/BVH unit is 1/0.45 inch).
+KNOWN_UNITS_M: Final = {
+    "metres": 1.0,
+    "decimetres": 0.1,
+    "centimetres": 0.01,
+    "millimetres": 0.001,
+    "inches": 0.0254,
+    "feet": 0.3048,
+    "CMU units, 1/0.45 inch": 0.0254 / 0.45,
+}
+_FEET: Final = tuple(
+    skeleton.JOINT_INDEX[n] for n in ("left_ankle", "right_ankle", "left_foot", "right_foot")
+)
 
 
 def config_dir() -> Path:
@@ -149,11 +177,16 @@ def _validate(m: SkeletonMapping, path: Path) -> None:
 
 
 def canonical_from_bvh(
-    motion: BvhMotion, mapping: SkeletonMapping
+    motion: BvhMotion,
+    mapping: SkeletonMapping,
+    fps: float | None = None,
+    check_units: bool = True,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Canonical global joint positions (F, 22, 3) in metres and rotations (F, 22, 3, 3), REP 103.
+    """Canonical global joint positions (F, 22, 3) in metres and rotations (F, 22, 3, 3), REP 103,
+    at ``fps`` (frame k at k / fps; None: the file's own frames).
 
-    DataError (with the file name) when the mapping names a joint the file does not have.
+    DataError (with the file name) when the mapping names a joint the file does not have, and
+    (``check_units``) when the standing head height says ``unit_scale`` or ``up_axis`` is wrong.
     """
     needed = set(mapping.joints) | {
         j for d in mapping.derived.values() for j in (*d.between, d.rotation)
@@ -165,10 +198,60 @@ def canonical_from_bvh(
             f"(file has {', '.join(motion.names)})"
         )
     trans, rots = local_transforms(motion, mapping.position_channels)
+    if fps is not None:
+        r = resample.uniform(motion.num_frames, motion.fps, fps)
+        trans, rots = r.linear(trans), r.rotations(rots)
     if mapping.bone_lengths_m:
         trans = _normalise_bones(motion, trans, mapping)
     pos, rot = forward_kinematics(motion.parents, trans, rots)
-    return _to_canonical(pos, rot, motion.names, mapping)
+    out_p, out_r = _to_canonical(pos, rot, motion.names, mapping)
+    if check_units:
+        check_standing_height(out_p, mapping, motion.source)
+    return out_p, out_r
+
+
+def standing_head_height(joints: np.ndarray) -> float:
+    """The head joint's height above the feet when standing, m: the 95th percentile over frames
+    of head z minus the lowest ankle / foot joint z, canonical joints (F, 22, 3), z up."""
+    j = np.asarray(joints, dtype=np.float64)
+    above = j[:, skeleton.HEAD, 2] - j[:, list(_FEET), 2].min(axis=-1)
+    return float(np.percentile(above, 95))
+
+
+def suggest_unit_scale(height_m: float, unit_scale: float) -> tuple[float, str]:
+    """The unit_scale (and its unit's name) that puts a head measured at ``height_m`` with
+    ``unit_scale`` nearest to TYPICAL_HEAD_M: a known unit if one fits STANDING_HEAD_M."""
+    raw = height_m / unit_scale  # the height in the file's own units
+    lo, hi = STANDING_HEAD_M
+    fits = [(n, s) for n, s in KNOWN_UNITS_M.items() if lo <= raw * s <= hi]
+    if fits:
+        name, scale = min(fits, key=lambda f: abs(np.log(raw * f[1] / TYPICAL_HEAD_M)))
+        return scale, name
+    return float(f"{TYPICAL_HEAD_M / raw:.3g}"), "no common unit fits"
+
+
+def check_standing_height(joints: np.ndarray, mapping: SkeletonMapping, source: str) -> None:
+    """DataError when canonical joints (F, 22, 3) m put a standing head outside STANDING_HEAD_M
+    above the feet (or below the pelvis): the mapping's unit_scale (or up_axis) is wrong."""
+    j = np.asarray(joints, dtype=np.float64)
+    if j.shape[0] == 0:
+        return
+    where = mapping.path or mapping.name
+    if np.median(j[:, skeleton.HEAD, 2] - j[:, skeleton.PELVIS, 2]) <= 0:
+        raise DataError(
+            f"{source}: the head is below the pelvis in most frames: up_axis "
+            f"{mapping.up_axis!r} in {where} is not the rig's up axis"
+        )
+    h = standing_head_height(j)
+    lo, hi = STANDING_HEAD_M
+    if lo <= h <= hi:
+        return
+    scale, unit = suggest_unit_scale(h, mapping.unit_scale)
+    raise DataError(
+        f"{source}: the standing head is {h:.3g} m above the feet with unit_scale "
+        f"{mapping.unit_scale:g} (a person: {lo:.1f}-{hi:.1f} m): set unit_scale to {scale:g} "
+        f"({unit}) in {where}"
+    )
 
 
 def _normalise_bones(motion: BvhMotion, trans: np.ndarray, mapping: SkeletonMapping) -> np.ndarray:

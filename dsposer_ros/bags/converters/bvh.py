@@ -1,5 +1,10 @@
 """BVH take (any rig with a mapping file) -> bag with the standard topics (see common.py).
 
+The take is resampled to 30 fps (any source rate; data.resample: the local pose is interpolated
+before the kinematics) unless ``keep_rate``, so /hmd/pose etc. are 30 Hz like the training windows.
+A mapping whose unit_scale puts the standing head outside 1.0-2.2 m above the feet is refused
+(data.mapping.check_standing_height).
+
 The headset pose is the head joint's position and the head joint's rotation times the rig
 alignment A (signals.tracking.estimate_hmd_alignment): estimated from the take itself unless given
 (``convert_bandai_take`` passes the one the training windows use). The IMU is synthesised from the
@@ -16,6 +21,7 @@ from dsposer_ros import skeleton
 from dsposer_ros.bags.converters.common import MotionTrack, synthesise_imu, write_motion_bag
 from dsposer_ros.data.bvh import read_bvh
 from dsposer_ros.data.mapping import SkeletonMapping, canonical_from_bvh, load_mapping
+from dsposer_ros.data.resample import TARGET_FPS
 from dsposer_ros.errors import DataError
 from dsposer_ros.geometry import matrix_to_quat, quat_to_matrix
 from dsposer_ros.signals.tracking import estimate_hmd_alignment
@@ -68,19 +74,25 @@ def convert_bvh(
     alignment: np.ndarray | None = None,
     start_s: float = 0.0,
     duration_s: float | None = None,
+    fps: float = TARGET_FPS,
+    keep_rate: bool = False,
+    check_units: bool = True,
     fov: FovConfig | None = None,
     imu: bool = True,
     overwrite: bool = False,
     progress: bool = True,
 ) -> Path:
-    """Convert one .bvh file (or a clip of it) to a bag; returns the bag folder."""
+    """Convert one .bvh file (or a clip of it) to a bag at ``fps`` (``keep_rate``: the file's
+    rate); returns the bag folder."""
     m = mapping if isinstance(mapping, SkeletonMapping) else load_mapping(mapping)
     motion = read_bvh(bvh_file)
-    joints, rots = canonical_from_bvh(motion, m)
-    sl = _clip(len(joints), motion.fps, start_s, duration_s, str(bvh_file))
+    rate = motion.fps if keep_rate else fps
+    joints, rots = canonical_from_bvh(motion, m, fps=rate, check_units=check_units)
+    sl = _clip(len(joints), rate, start_s, duration_s, str(bvh_file))
     if alignment is None:
         alignment = estimate_hmd_alignment(rots[:, skeleton.HEAD], joints)
-    track = track_from_canonical(joints[sl], rots[sl], motion.fps, alignment)
+    track = track_from_canonical(joints[sl], rots[sl], rate, alignment)
+    track.description = {"source": str(bvh_file), "source_fps": f"{motion.fps:g}"}
     imu_track = synthesise_imu(track) if imu else None
     return write_motion_bag(Path(output_bag), track, imu_track, None, fov, overwrite, progress)
 
