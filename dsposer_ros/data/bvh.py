@@ -57,9 +57,10 @@ class BvhMotion:
 
     @property
     def fps(self) -> float:
-        """Frames per second; snapped to an integer within 1e-3 (files store 0.0333333 s)."""
+        """Frames per second; snapped to an integer within 1e-4 of it (files store 0.0333333 s, or
+        0.008333 s for 120 fps: 120.005)."""
         fps = 1.0 / self.frame_time
-        return float(round(fps)) if abs(fps - round(fps)) < 1e-3 else fps
+        return float(round(fps)) if abs(fps - round(fps)) < 1e-4 * fps else fps
 
     def joint(self, name: str) -> int:
         """Index of a joint by name; DataError if the file has no such joint."""

@@ -48,6 +48,16 @@ def test_two_joint_known_answer() -> None:
     np.testing.assert_allclose(rot[1, 1] @ [1, 0, 0], [0, 1, 0], atol=1e-12)
 
 
+@pytest.mark.parametrize(
+    ("frame_time", "fps"),
+    [("0.0333333", 30.0), ("0.008333", 120.0), (".0083333", 120.0), ("0.0166667", 60.0),
+     ("0.04", 25.0), ("0.0416667", 24.0), ("0.0337", 1 / 0.0337)],
+)  # fmt: skip
+def test_frame_rate_from_printed_frame_times(frame_time: str, fps: float) -> None:
+    m = parse_bvh(TWO_JOINTS.replace("Frame Time: 0.04", f"Frame Time: {frame_time}"))
+    assert m.fps == fps
+
+
 def test_position_channels_replace_or_add() -> None:
     text = TWO_JOINTS.replace("OFFSET 0 0 0\n  CHANNELS 6", "OFFSET 10 0 0\n  CHANNELS 6", 1)
     m = parse_bvh(text)
