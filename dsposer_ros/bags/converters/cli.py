@@ -46,7 +46,12 @@ def _parser(kind: str) -> argparse.ArgumentParser:
         p.add_argument("--hands", type=Path)
         p.add_argument("--trajectory", type=Path, help="Aria closed_loop_trajectory.csv")
         p.add_argument("--camera", default=None, help="camera name, e.g. aria01")
-        p.add_argument("--video-fps", type=float, default=30.0, help="rate of the frame numbers")
+        p.add_argument(
+            "--video-fps",
+            type=float,
+            default=30.0,
+            help="frame rate of the annotations and camera poses (default 30)",
+        )
         _rate(p, "video")
     _common(p)
     return p
