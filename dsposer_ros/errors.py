@@ -19,3 +19,12 @@ class ModelError(DsposerError):
 
 class DetectionError(DsposerError):
     """Hand detection cannot run on this input (bad image, bad intrinsics, missing model)."""
+
+
+class InvalidInputError(DsposerError):
+    """A message cannot be used (non-finite or huge values, not a rotation); `reason` is the
+    short text counted on /diagnostics."""
+
+    def __init__(self, reason: str) -> None:
+        super().__init__(reason)
+        self.reason = reason

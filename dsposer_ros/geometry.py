@@ -22,6 +22,30 @@ def normalize(v: np.ndarray, axis: int = -1, eps: float = _EPS) -> np.ndarray:
 
 # --- quaternions (x, y, z, w) -------------------------------------------------------------------
 
+# A quaternion whose norm is further than this from 1 is not a rotation (a zeroed field, garbage);
+# closer ones are renormalised (float32 drivers, values rounded to 2-3 decimals in a file).
+QUAT_NORM_TOLERANCE = 0.01
+
+
+def checked_unit_quaternion(
+    q: np.ndarray, tolerance: float = QUAT_NORM_TOLERANCE
+) -> tuple[np.ndarray | None, str]:
+    """One xyzw quaternion -> (the unit quaternion, "") or (None, why it is not a rotation)."""
+    q = np.asarray(q, dtype=np.float64)
+    if q.shape != (4,):
+        return None, f"quaternion of shape {q.shape}"
+    if not np.all(np.isfinite(q)):
+        return None, "quaternion not finite"
+    if np.max(np.abs(q)) > 1.0 + tolerance:  # also keeps the norm below from overflowing
+        return None, "quaternion not unit"
+    norm = float(np.sqrt(np.sum(q * q)))
+    if norm == 0.0:
+        return None, "zero quaternion"
+    if abs(norm - 1.0) > tolerance:
+        return None, "quaternion not unit"
+    return q / norm, ""
+
+
 
 def quat_to_matrix(q: np.ndarray) -> np.ndarray:
     """(..., 4) quaternions xyzw (normalised here) -> (..., 3, 3) rotation matrices."""

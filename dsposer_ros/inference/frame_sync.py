@@ -40,10 +40,12 @@ class Reset:
 
 @dataclass
 class StreamEvents:
-    """What one call produced, in order: frames ready (stamp order) and resets; plus drops."""
+    """What one call produced, in order: frames ready (stamp order) and resets; plus drops
+    (inputs lost: a problem) and skips (inputs left out by design: decimation)."""
 
     ordered: list[Frame | Reset] = field(default_factory=list)
     drops: list[str] = field(default_factory=list)
+    skipped: list[str] = field(default_factory=list)
 
     @property
     def frames(self) -> list[Frame]:
@@ -89,6 +91,9 @@ class FrameAssembler:
         if self._last_head_ns is not None:
             if stamp_ns < self._last_head_ns - self.period_ns:
                 events.ordered.append(Reset("time jumped backwards (bag loop or clock reset)"))
+                events.drops += ["frame pending at a jump back in time"] * len(self._pending)
+                hands = len(self._early_hands) + sum(f.visible is not None for f in self._pending)
+                events.drops += ["hand observation pending at a jump back in time"] * hands
                 self.reset()
             elif stamp_ns <= self._last_head_ns:
                 events.drops.append("head pose out of order or duplicate")
@@ -97,7 +102,8 @@ class FrameAssembler:
         if self._last_frame_ns is not None:
             since = stamp_ns - self._last_frame_ns
             if since < 0.75 * self.period_ns:
-                return self._release(events)  # faster than the frame rate: decimate
+                events.skipped.append("head pose decimated to the frame rate")
+                return self._release(events)
             if since > self.max_gap_s * 1e9:
                 self._flush(events)
                 events.ordered.append(Reset(f"gap of {since / 1e9:.2f} s in the head stream"))
@@ -106,7 +112,7 @@ class FrameAssembler:
         frame = Frame(stamp_ns, position, quat)
         self._pending.append(frame)
         self._last_frame_ns = stamp_ns
-        self._attach_early_hands(frame)
+        events.drops += ["hand observation matches no head frame"] * self._attach_early_hands(frame)
         if len(self._pending) > self.max_pending:
             self._pending.popleft()
             events.drops.append("burst: too many frames waiting for hands")
@@ -146,7 +152,8 @@ class FrameAssembler:
             return None
         return best
 
-    def _attach_early_hands(self, frame: Frame) -> None:
+    def _attach_early_hands(self, frame: Frame) -> int:
+        """-> how many early hand observations were discarded (no frame for them)."""
         tolerance = self.period_ns // 2
         keep: deque[tuple[int, np.ndarray, np.ndarray]] = deque()
         for stamp, visible, hands in self._early_hands:
@@ -154,7 +161,9 @@ class FrameAssembler:
                 _attach(frame, visible, hands)
             elif stamp > frame.stamp_ns:
                 keep.append((stamp, visible, hands))
+        discarded = len(self._early_hands) - len(keep) - (frame.visible is not None)
         self._early_hands = keep
+        return discarded
 
     def _release(self, events: StreamEvents) -> StreamEvents:
         deadline = None if self._last_head_ns is None else (

@@ -21,8 +21,16 @@ from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
 
 from dsposer_ros.detection.fov_gate import FovGate, HeadPoseBuffer
-from dsposer_ros.ros.conversions import pose_stamped_to_numpy, pose_to_numpy, stamp_ns
+from dsposer_ros.errors import InvalidInputError
+from dsposer_ros.ros.conversions import (
+    checked_hand,
+    checked_head_pose,
+    numpy_to_pose,
+    pose_to_numpy,
+    stamp_ns,
+)
 from dsposer_ros.ros.diagnostics import DiagnosticsReporter
+from dsposer_ros.ros.inputs import subscribe_input
 from dsposer_ros.ros.node_main import run_node
 from dsposer_ros.ros.params import declare
 from dsposer_ros.ros.qos import chain_qos, sensor_qos
@@ -89,24 +97,20 @@ class HandDetectionNode(Node):
         self.heads = HeadPoseBuffer()
         reliable = chain_qos()
         self.publisher = self.create_publisher(HandObservations, self.output_topic, reliable)
-        self.create_subscription(
-            PoseStamped,
-            self.head_topic,
-            self.diagnostics.guard(self._on_head),
-            sensor_qos(),
-        )
+        self.inputs = [
+            subscribe_input(
+                self, PoseStamped, self.head_topic, self._on_head, sensor_qos(), self.diagnostics,
+                sensor=True,
+            )
+        ]  # fmt: skip
         # Hands that arrived before the head pose of their stamp wait here (bounded).
         self._waiting: deque[HandObservations] = deque(maxlen=64)
         if self.mode == "simulated_fov":
             topic = declare(self, "input_topic", "/ground_truth/hands", "Ground-truth hands.")
-            self.create_subscription(
-                HandObservations, topic, self.diagnostics.guard(self._on_world_hands), reliable
-            )
+            self._subscribe_world_hands(topic)
         elif self.mode == "device":
             topic = declare(self, "input_topic", "/hands/device", "Device hand tracking.")
-            self.create_subscription(
-                HandObservations, topic, self.diagnostics.guard(self._on_world_hands), reliable
-            )
+            self._subscribe_world_hands(topic)
         elif self.mode == "video":
             from dsposer_ros.nodes.video_hands import VideoHandSource
 
@@ -116,6 +120,14 @@ class HandDetectionNode(Node):
             self.exit_code = 2
         self.get_logger().info(f"mode {self.mode} -> {self.output_topic}")
 
+    def _subscribe_world_hands(self, topic: str) -> None:
+        self.inputs.append(
+            subscribe_input(
+                self, HandObservations, topic, self._on_world_hands, sensor_qos(),
+                self.diagnostics, sensor=True,
+            )
+        )  # fmt: skip
+
     def finished(self) -> bool:
         return self.exit_code == 2
 
@@ -123,13 +135,19 @@ class HandDetectionNode(Node):
         if msg.header.frame_id and msg.header.frame_id != self.world_frame:
             self.diagnostics.drop("head pose in the wrong frame", msg.header.frame_id)
             return
-        stamp, position, quat = pose_stamped_to_numpy(msg)
+        try:
+            stamp, position, quat = checked_head_pose(msg)
+        except InvalidInputError as err:
+            self.diagnostics.drop(err.reason)
+            return
         newest = self.heads.newest_stamp_ns
         if newest is not None and stamp < newest:
             # A bag loop or clock reset: hands waiting for a head pose of the old timeline
             # would wait for ever (the buffer of head poses clears itself).
-            self.get_logger().warning("time jumped backwards: resetting")
+            self.diagnostics.warn("time jump", "time jumped backwards: resetting")
             self.diagnostics.count("time jumps")
+            if self._waiting:
+                self.diagnostics.drop("hands waiting at a jump back in time", n=len(self._waiting))
             self._waiting.clear()
         if not self.heads.add(stamp, position, quat):
             self.diagnostics.drop("head pose not finite")
@@ -143,10 +161,27 @@ class HandDetectionNode(Node):
         if msg.header.frame_id and msg.header.frame_id != self.world_frame:
             self.diagnostics.drop("hands in the wrong frame", msg.header.frame_id)
             return
+        self._check_hands(msg)
         if self._waiting or not self._gate_world_hands(msg):
             if len(self._waiting) == self._waiting.maxlen:
                 self.diagnostics.drop("hands waited too long for a head pose")
             self._waiting.append(msg)
+        self.diagnostics.set_value("hands waiting for a head pose", len(self._waiting))
+
+    def _check_hands(self, msg: HandObservations) -> None:
+        """A visible hand with an unusable pose becomes not visible (counted); a nearly unit
+        orientation is renormalised."""
+        for hand in (msg.left, msg.right):
+            if not hand.visible:
+                continue
+            try:
+                position, quat = checked_hand(hand)
+            except InvalidInputError as err:
+                self.diagnostics.drop(err.reason)
+                hand.visible = False
+                continue
+            if quat is not None:
+                hand.wrist_pose = numpy_to_pose(position, quat)
 
     def _gate_world_hands(self, msg: HandObservations) -> bool:
         """Publish the gated hands; False if they must wait for a newer head pose."""

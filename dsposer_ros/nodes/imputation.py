@@ -19,16 +19,17 @@ from geometry_msgs.msg import PoseStamped
 from rclpy.lifecycle import LifecycleState, TransitionCallbackReturn
 from visualization_msgs.msg import MarkerArray
 
-from dsposer_ros.errors import DsposerError
+from dsposer_ros.errors import DsposerError, InvalidInputError
 from dsposer_ros.inference.frame_sync import FrameAssembler, Reset, SlidingWindow, StreamEvents
 from dsposer_ros.inference.imputer import HandTrajectoryImputer
 from dsposer_ros.resources import find_resource
 from dsposer_ros.ros.conversions import (
+    checked_head_pose,
     hand_observations_to_numpy,
     imputed_trajectory_msg,
-    pose_stamped_to_numpy,
     stamp_ns,
 )
+from dsposer_ros.ros.inputs import subscribe_input
 from dsposer_ros.ros.lifecycle import AutostartLifecycleNode
 from dsposer_ros.ros.markers import imputed_hand_markers
 from dsposer_ros.ros.node_main import run_node
@@ -116,15 +117,16 @@ class ImputationNode(AutostartLifecycleNode):
         self.marker_pub = self.create_lifecycle_publisher(
             MarkerArray, f"{self.output_topic}/markers", chain_qos(depth=5)
         )
-        self.create_subscription(
-            PoseStamped,
-            self.head_topic,
-            self.diagnostics.guard(self._on_head),
-            sensor_qos(),
-        )
-        self.create_subscription(
-            HandObservations, self.hands_topic, self.diagnostics.guard(self._on_hands), reliable
-        )
+        self.inputs = [
+            subscribe_input(
+                self, PoseStamped, self.head_topic, self._on_head, sensor_qos(), self.diagnostics,
+                sensor=True,
+            ),
+            subscribe_input(
+                self, HandObservations, self.hands_topic, self._on_hands, reliable,
+                self.diagnostics,
+            ),
+        ]  # fmt: skip
         self.diagnostics.set_value("model", str(path))
         self.diagnostics.set_value("window", length)
         self.get_logger().info(
@@ -152,8 +154,12 @@ class ImputationNode(AutostartLifecycleNode):
     def _on_head(self, msg: PoseStamped) -> None:
         if self.imputer is None or not self._frame_ok(msg.header.frame_id):
             return
-        stamp, position, quat = pose_stamped_to_numpy(msg)
         self.diagnostics.count("head poses")
+        try:
+            stamp, position, quat = checked_head_pose(msg)
+        except InvalidInputError as err:
+            self.diagnostics.drop(err.reason)
+            return
         self._handle(self.assembler.add_head(stamp, position, quat))
 
     def _on_hands(self, msg: HandObservations) -> None:
@@ -168,9 +174,11 @@ class ImputationNode(AutostartLifecycleNode):
     def _handle(self, events: StreamEvents) -> None:
         for reason in events.drops:
             self.diagnostics.drop(reason)
+        for reason in events.skipped:
+            self.diagnostics.skip(reason)
         for event in events.ordered:
             if isinstance(event, Reset):
-                self.get_logger().warning(f"window reset: {event.reason}")
+                self.diagnostics.warn("window reset", f"window reset: {event.reason}")
                 self.diagnostics.count("resets")
                 self.sliding.reset()
                 continue

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -26,13 +27,18 @@ from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from dsposer_ros.detection.fov_gate import HeadPoseBuffer
 from dsposer_ros.detection.lift import CameraIntrinsics, optical_pose_from_body
 from dsposer_ros.errors import DsposerError
-from dsposer_ros.geometry import quat_to_matrix
+from dsposer_ros.geometry import checked_unit_quaternion, quat_to_matrix
 from dsposer_ros.ros.conversions import hand_observation, imputed_trajectory_to_numpy, stamp_ns
 from dsposer_ros.ros.images import compressed_to_numpy, image_to_numpy
+from dsposer_ros.ros.inputs import subscribe_input
 from dsposer_ros.ros.params import declare, steady_timer
-from dsposer_ros.ros.qos import chain_qos, sensor_qos
+from dsposer_ros.ros.qos import chain_qos, image_qos, sensor_qos
 
 RETRY_MODEL_S = 5.0
+# Raw images need socket receive buffers of a few frames (docs/architecture.md, QoS and
+# transport); Linux caps what the DDS profile asks for at net.core.rmem_max.
+RMEM_MAX_PATH = "/proc/sys/net/core/rmem_max"
+WANTED_RMEM_MAX = 4 * 1024 * 1024
 
 
 class VideoHandSource:
@@ -61,6 +67,11 @@ class VideoHandSource:
             min_value=0.0, max_value=1.0,
         )  # fmt: skip
         self.tracking = declare(node, "video.tracking", True, "Track hands between frames.")
+        queue_depth = declare(
+            node, "video.queue_depth", 30,
+            "Images queued for the detector (keep-last); overflow is counted as lost.",
+            min_value=1, max_value=1000,
+        )  # fmt: skip
         # The paper drops video hand rotations as too noisy; ours are also in the detector's own
         # hand frame (x wrist -> middle knuckle, z back of the hand), not the mocap skeleton's.
         self.publish_orientation = declare(
@@ -117,25 +128,26 @@ class VideoHandSource:
             self.guide = GuidedSearch(
                 n_sigma=n_sigma, max_age_s=max_age, hand_speed=speed, search_regions=regions
             )
-            node.create_subscription(
-                ImputedHandTrajectory, guided_topic, self.diagnostics.guard(self._on_imputed),
-                chain_qos(),
+            self.guided_input = subscribe_input(
+                node, ImputedHandTrajectory, guided_topic, self._on_imputed, chain_qos(),
+                self.diagnostics,
             )  # fmt: skip
         self._load_model()
-        node.create_subscription(
-            CameraInfo, info_topic, self.diagnostics.guard(self._on_info), sensor_qos()
-        )
+        self.info_input = subscribe_input(
+            node, CameraInfo, info_topic, self._on_info, sensor_qos(), self.diagnostics,
+            sensor=True,
+        )  # fmt: skip
         if compressed:
-            node.create_subscription(
-                CompressedImage,
-                f"{image_topic}/compressed",
-                self.diagnostics.guard(self._on_compressed),
-                sensor_qos(),
-            )
+            self.image_input = subscribe_input(
+                node, CompressedImage, f"{image_topic}/compressed", self._on_compressed,
+                image_qos(queue_depth), self.diagnostics, sensor=True,
+            )  # fmt: skip
         else:
-            node.create_subscription(
-                Image, image_topic, self.diagnostics.guard(self._on_image), sensor_qos()
-            )
+            self.image_input = subscribe_input(
+                node, Image, image_topic, self._on_image, image_qos(queue_depth),
+                self.diagnostics, sensor=True,
+            )  # fmt: skip
+            _check_receive_buffer(self.diagnostics)
 
     def _load_model(self) -> None:
         from dsposer_ros.detection.hand_detector import HandKeypointDetector
@@ -250,7 +262,26 @@ class VideoHandSource:
 def _pose_matrix(xyz_quat: np.ndarray) -> np.ndarray:
     if xyz_quat.shape != (7,) or not np.isfinite(xyz_quat).all():
         raise DsposerError(f"a pose needs x y z qx qy qz qw, got {xyz_quat}")
+    quat, problem = checked_unit_quaternion(xyz_quat[3:])
+    if quat is None:
+        raise DsposerError(f"a pose needs a unit quaternion: {problem} in {xyz_quat}")
     t = np.eye(4)
-    t[:3, :3] = quat_to_matrix(xyz_quat[3:] / np.linalg.norm(xyz_quat[3:]))
+    t[:3, :3] = quat_to_matrix(quat)
     t[:3, 3] = xyz_quat[:3]
     return t
+
+
+def _check_receive_buffer(diagnostics: Any) -> None:
+    """Warn once where the kernel would cap the profile's socket buffers below what raw images
+    need (a frame then overflows the buffer and best effort does not resend it)."""
+    try:
+        rmem_max = int(Path(RMEM_MAX_PATH).read_text())
+    except (OSError, ValueError):
+        return
+    diagnostics.set_value("net.core.rmem_max", rmem_max)
+    if rmem_max < WANTED_RMEM_MAX:
+        diagnostics.warn(
+            "rmem_max",
+            f"net.core.rmem_max is {rmem_max} bytes: raw images larger than about that are lost "
+            f"(best effort); raise it to {WANTED_RMEM_MAX} (sysctl -w net.core.rmem_max=...)",
+        )

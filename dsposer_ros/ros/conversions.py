@@ -9,9 +9,18 @@ from builtin_interfaces.msg import Time
 from dsposer_msgs.msg import HandObservation, HandObservations, ImputedHandTrajectory
 from geometry_msgs.msg import Point, Pose, PoseStamped
 
-from dsposer_ros.geometry import matrix_to_quat, matrix_to_rot6d, quat_to_matrix, rot6d_to_matrix
+from dsposer_ros.errors import InvalidInputError
+from dsposer_ros.geometry import (
+    checked_unit_quaternion,
+    matrix_to_quat,
+    matrix_to_rot6d,
+    quat_to_matrix,
+    rot6d_to_matrix,
+)
 
 NS = 1_000_000_000
+# Coordinates beyond this (m) are garbage, not a place: squaring them must not overflow later.
+MAX_COORDINATE_M = 1e5
 
 
 def stamp_ns(stamp: Time) -> int:
@@ -43,12 +52,47 @@ def pose_stamped_to_numpy(msg: PoseStamped) -> tuple[int, np.ndarray, np.ndarray
     return stamp_ns(msg.header.stamp), position, quat
 
 
+def checked_position(position: np.ndarray, what: str) -> np.ndarray:
+    """The position if finite and within MAX_COORDINATE_M; InvalidInputError otherwise."""
+    if not np.all(np.isfinite(position)):
+        raise InvalidInputError(f"{what} position not finite")
+    if np.max(np.abs(position)) > MAX_COORDINATE_M:
+        raise InvalidInputError(f"{what} position beyond {MAX_COORDINATE_M / 1000:g} km")
+    return position
+
+
+def checked_pose(pose: Pose, what: str) -> tuple[np.ndarray, np.ndarray]:
+    """Pose -> position (3,), unit quaternion xyzw (4,); InvalidInputError (reason names `what`)
+    for non-finite or huge positions and zero, non-finite or far-from-unit quaternions."""
+    position, quat = pose_to_numpy(pose)
+    unit, problem = checked_unit_quaternion(quat)
+    if unit is None:
+        raise InvalidInputError(f"{what} {problem}")
+    return checked_position(position, what), unit
+
+
+def checked_head_pose(msg: PoseStamped) -> tuple[int, np.ndarray, np.ndarray]:
+    """PoseStamped -> stamp (ns), position, unit quaternion; InvalidInputError if unusable."""
+    position, quat = checked_pose(msg.pose, "head pose")
+    return stamp_ns(msg.header.stamp), position, quat
+
+
+def checked_hand(hand: HandObservation) -> tuple[np.ndarray, np.ndarray | None]:
+    """A visible hand -> wrist position, unit quaternion (None without has_orientation);
+    InvalidInputError if unusable."""
+    if not hand.has_orientation:
+        position, _ = pose_to_numpy(hand.wrist_pose)
+        return checked_position(position, "hand"), None
+    return checked_pose(hand.wrist_pose, "hand")
+
+
 def hand_vector(hand: HandObservation, hand_dimensions: int) -> np.ndarray | None:
-    """One observed hand as the model's vector (D = 3 or 9); None if it cannot fill D."""
-    position, quat = pose_to_numpy(hand.wrist_pose)
+    """One observed hand as the model's vector (D = 3 or 9); None if it cannot fill D;
+    InvalidInputError if its pose is unusable."""
+    position, quat = checked_hand(hand)
     if hand_dimensions == 3:
         return position
-    if not hand.has_orientation:
+    if quat is None:
         return None
     return np.concatenate([position, matrix_to_rot6d(quat_to_matrix(quat))])
 
@@ -63,12 +107,13 @@ def hand_observations_to_numpy(
     for i, hand in enumerate((msg.left, msg.right)):
         if not hand.visible:
             continue
-        vector = hand_vector(hand, hand_dimensions)
+        try:
+            vector = hand_vector(hand, hand_dimensions)
+        except InvalidInputError as err:
+            problems.append(f"visible {err.reason}")
+            continue
         if vector is None:
             problems.append("visible hand without orientation for a 9-D model")
-            continue
-        if not np.all(np.isfinite(vector)):
-            problems.append("visible hand with NaN or inf")
             continue
         visible[i] = True
         hands[i] = vector

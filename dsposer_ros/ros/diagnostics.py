@@ -1,8 +1,12 @@
 """A small /diagnostics reporter (diagnostic_updater is not on PyPI): counts, drops and last error.
 
-Each node owns one. Callbacks call `count(what)`, `drop(reason)` or `error(text)`; the reporter
-publishes a DiagnosticArray once a second with the counts, the drop reasons and the worst recent
-level, and logs each drop reason once, then every 100th time, so bad input cannot flood the log.
+Each node owns one. Callbacks call `count(what)`, `drop(reason)` (an input lost, with a WARN),
+`skip(reason)` (an input left out on purpose, e.g. decimated: counted, not a warning), `warn(key,
+text)` or `error(text)`; the reporter publishes a DiagnosticArray once a second with the counts,
+the drop and skip reasons and the worst recent level. Every warning and drop reason is logged the
+first time, then at most once per LOG_EVERY_S with how many happened since ("(x29 since)"), so
+bad input cannot flood the log. Under use_sim_time nothing is published before the first /clock
+(a stamp of 0 would be a lie on a recording).
 """
 
 from __future__ import annotations
@@ -27,6 +31,8 @@ ERROR = 2
 
 # A warning stays on /diagnostics this long after the last drop, so a glance at it sees the problem.
 STICKY_S = 5.0
+# A repeated warning is logged again at most this often, with the number since the last line.
+LOG_EVERY_S = 5.0
 
 
 class DiagnosticsReporter:
@@ -36,6 +42,10 @@ class DiagnosticsReporter:
         self._pub = node.create_publisher(DiagnosticArray, "/diagnostics", QoSProfile(depth=10))
         self.counts: Counter[str] = Counter()
         self.drops: Counter[str] = Counter()
+        self.skips: Counter[str] = Counter()
+        self._log_times: dict[str, float] = {}
+        self._log_texts: dict[str, str] = {}
+        self._unlogged: Counter[str] = Counter()
         self.values: dict[str, str] = {}
         self._last_problem_level = OK
         self._last_problem_text = ""
@@ -48,14 +58,41 @@ class DiagnosticsReporter:
     def set_value(self, key: str, value: object) -> None:
         self.values[key] = str(value)
 
-    def drop(self, reason: str, detail: str = "") -> None:
-        """Something was dropped; warn (rate-limited) and show it on /diagnostics."""
-        self.drops[reason] += 1
-        n = self.drops[reason]
-        if n == 1 or n % 100 == 0:
-            extra = f": {detail}" if detail else ""
-            self._node.get_logger().warning(f"dropped ({reason}, {n} so far){extra}")
+    def drop(self, reason: str, detail: str = "", n: int = 1) -> None:
+        """`n` inputs were dropped; warn (rate-limited) and show it on /diagnostics."""
+        self.drops[reason] += n
+        extra = f": {detail}" if detail else ""
+        self._log(f"drop: {reason}", f"dropped ({reason}, {self.drops[reason]} so far){extra}", n)
         self._problem(WARN, f"dropped: {reason}")
+
+    def skip(self, reason: str, n: int = 1) -> None:
+        """`n` inputs were left out by design (decimation): counted, no warning."""
+        self.skips[reason] += n
+
+    def warn(self, key: str, text: str) -> None:
+        """Log a warning (rate-limited per key) and show it on /diagnostics."""
+        self._log(key, text)
+        self._problem(WARN, text)
+
+    def _log(self, key: str, text: str, n: int = 1) -> None:
+        self._log_texts[key] = text
+        last = self._log_times.get(key)
+        if last is not None and time.monotonic() - last < LOG_EVERY_S:
+            self._unlogged[key] += n
+            return
+        self._write_log(key)
+
+    def _write_log(self, key: str) -> None:
+        since = self._unlogged.pop(key, 0)
+        self._log_times[key] = time.monotonic()
+        suffix = f" (x{since} since the last such message)" if since else ""
+        self._node.get_logger().warning(self._log_texts[key] + suffix)
+
+    def _flush_logs(self) -> None:
+        """Say how often a suppressed warning recurred, once its quiet period is over."""
+        now = time.monotonic()
+        for key in [k for k in self._unlogged if now - self._log_times[k] >= LOG_EVERY_S]:
+            self._write_log(key)
 
     def error(self, text: str) -> None:
         self._node.get_logger().error(text)
@@ -98,16 +135,27 @@ class DiagnosticsReporter:
         elif self._last_problem_level == WARN and not self._stale():
             level, text = WARN, self._last_problem_text
         values = [KeyValue(key=k, value=str(v)) for k, v in sorted(self.counts.items())]
-        values += [KeyValue(key=f"dropped: {k}", value=str(v))
-                   for k, v in sorted(self.drops.items())]
+        values += [
+            KeyValue(key=f"dropped: {k}", value=str(v)) for k, v in sorted(self.drops.items())
+        ]
+        values += [
+            KeyValue(key=f"skipped: {k}", value=str(v)) for k, v in sorted(self.skips.items())
+        ]
         values += [KeyValue(key=k, value=v) for k, v in sorted(self.values.items())]
         return DiagnosticStatus(
-            level=bytes([level]), name=self._name, message=text, hardware_id="dsposer_ros",
+            level=bytes([level]),
+            name=self._name,
+            message=text,
+            hardware_id="dsposer_ros",
             values=values,
         )
 
     def publish(self) -> None:
+        self._flush_logs()
+        now = self._node.get_clock().now()
+        if now.nanoseconds == 0:
+            return  # use_sim_time before the first /clock
         msg = DiagnosticArray()
-        msg.header.stamp = self._node.get_clock().now().to_msg()
+        msg.header.stamp = now.to_msg()
         msg.status = [self.status()]
         self._pub.publish(msg)

@@ -93,9 +93,18 @@ def test_bad_input_is_dropped_reported_and_survived(tmp_path, rclpy_context, mod
                 wrong = head_msg(i)
                 wrong.header.frame_id = "map"
                 heads.publish(wrong)
+                for quat in ((0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 1.0, 1.0), (1e300, 0.0, 0.0, 1.0)):
+                    not_a_rotation = head_msg(i + 1)
+                    o = not_a_rotation.pose.orientation
+                    o.x, o.y, o.z, o.w = quat
+                    heads.publish(not_a_rotation)
+                huge = head_msg(i + 1)
+                huge.pose.position.z = 1e300
+                heads.publish(huge)
             nan_hands = hands_msg(i, (True, True))
             if i == 7:
                 nan_hands.left.wrist_pose.position.y = float("inf")
+                nan_hands.right.wrist_pose.orientation.w = 0.0  # a zero quaternion
             hands.publish(nan_hands)
             probe.spin_for(0.005)
         # A bag loop: time jumps back; the node resets and keeps publishing.
@@ -112,11 +121,15 @@ def test_bad_input_is_dropped_reported_and_survived(tmp_path, rclpy_context, mod
     last = values(statuses[-1])
     assert last["resets"] == "1"
     reported = {k for s in statuses for k in values(s) if k.startswith("dropped")}
-    assert {"dropped: head pose not finite or not a rotation", "dropped: wrong frame_id",
-            "dropped: head pose out of order or duplicate",
-            "dropped: visible hand with NaN or inf"} <= reported  # fmt: skip
+    assert {"dropped: head pose position not finite", "dropped: wrong frame_id",
+            "dropped: head pose out of order or duplicate", "dropped: head pose zero quaternion",
+            "dropped: head pose quaternion not unit", "dropped: head pose position beyond 100 km",
+            "dropped: visible hand position not finite",
+            "dropped: visible hand zero quaternion"} <= reported  # fmt: skip
+    assert values(statuses[-1])["dropped: head pose quaternion not unit"] == "2"
     assert any(level(s) == 1 for s in statuses)
     assert "Traceback" not in node.log()
+    assert "RuntimeWarning" not in node.log()
     after_reset = imputed_trajectory_to_numpy(out[-1])
     assert after_reset["stamps_ns"][-1] < BASE_NS
 
