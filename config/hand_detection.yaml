@@ -18,6 +18,7 @@
       image_topic: /camera/image_raw
       camera_info_topic: /camera/camera_info
       compressed: false           # true: subscribe to <image_topic>/compressed (jpeg/png)
+      queue_depth: 30             # images queued for the detector; overflow counted as lost
       camera_in_head: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]  # x y z qx qy qz qw in the headset frame
       # bags/bandai_test_egocentric: [0.1, 0.0, 0.08, 0.0, 0.300706, 0.0, 0.953717] (35 deg down)
       min_confidence: 0.5

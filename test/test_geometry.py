@@ -100,3 +100,17 @@ def test_frame_change_bvh_y_up_z_forward() -> None:
         g.frame_change("+y", "-y")
     with pytest.raises(ValueError):
         g.axis_vector("+w")
+
+
+def test_checked_unit_quaternion() -> None:
+    unit, problem = g.checked_unit_quaternion(np.array([0.0, 0.0, 0.0, 1.004]))
+    np.testing.assert_allclose(unit, [0, 0, 0, 1.0])  # a small deviation is renormalised
+    assert problem == ""
+    for q, why in (
+        ([0.0, 0.0, 0.0, 0.0], "zero quaternion"),
+        ([0.0, 0.0, 1.0, 1.0], "quaternion not unit"),
+        ([0.0, 0.0, 0.0, 0.98], "quaternion not unit"),
+        ([np.nan, 0.0, 0.0, 1.0], "quaternion not finite"),
+        ([1e300, 1e300, 0.0, 1.0], "quaternion not unit"),
+    ):
+        assert g.checked_unit_quaternion(np.array(q)) == (None, why)

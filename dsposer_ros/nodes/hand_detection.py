@@ -205,7 +205,7 @@ class HandDetectionNode(Node):
                     return False  # the head pose for this stamp may still come
                 self.diagnostics.drop("no head pose near the hands' stamp")
                 return True
-            known &= self.gate.visible(head[0], head[1], np.nan_to_num(positions))
+            known &= self.gate.visible(head[0], head[1], np.where(known[:, None], positions, 0.0))
         out = HandObservations(header=msg.header)
         out.left, out.right = (
             _observed(h, bool(v), source) for h, v in zip(hands, known, strict=True)

@@ -4,9 +4,12 @@
 publisher process (separate participants, like a camera driver or the bag player and
 hand_detection), publishes `--frames` bgr8 images at `--rate` Hz and counts what the subscriber's
 callback got. The publisher side is a driver (best effort, SensorDataQoS depth 5) or the bag player
-(reliable, depth 1000); the subscriber side is the QoS hand_detection uses for images
-(`image_qos`) or plain best effort. `--profile` compares another Fast DDS profile (e.g. the old
-one) with the project's. Prints a table and writes the figures as JSON (last line of the file).
+(reliable, depth 1000); the subscriber side is what hand_detection does for images (`image_qos`
+through `subscribe_input`: BEST_AVAILABLE, best effort once a best-effort publisher appears, losses
+counted from sequence numbers) or plain best effort. `--profile` compares another Fast DDS profile
+(e.g. the old one) with the project's. Prints a table and writes the figures as JSON (last line of
+the file); `counted_lost` is what the subscriber's /diagnostics would say was lost (a loss after
+the last received frame cannot be seen).
 """
 
 from __future__ import annotations
@@ -34,14 +37,19 @@ def _publisher_qos(kind: str) -> Any:
     return QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 
 
-def _subscriber_qos(kind: str) -> Any:
+def _subscribe(node: Any, kind: str, topic: str, callback: Any) -> Any:
     from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import Image
 
+    from dsposer_ros.ros.diagnostics import DiagnosticsReporter
+    from dsposer_ros.ros.inputs import subscribe_input
     from dsposer_ros.ros.qos import image_qos
 
+    diagnostics = DiagnosticsReporter(node)
     if kind == "image_qos":
-        return image_qos()
-    return QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+        return subscribe_input(node, Image, topic, callback, image_qos(), diagnostics, sensor=True)
+    qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+    return subscribe_input(node, Image, topic, callback, qos, diagnostics)
 
 
 def _make_image(width: int, height: int) -> Any:
@@ -72,6 +80,7 @@ def run_publisher(args: argparse.Namespace) -> None:
     for i in range(args.frames):
         time.sleep(max(0.0, start + i * period - time.monotonic()))
         msg.header.stamp = to_stamp(i + 1)
+        msg.header.frame_id = str(time.time_ns())  # the send time, for the latency
         pub.publish(msg)
     time.sleep(2.0)  # let a reliable writer finish repairs
     node.destroy_node()
@@ -87,11 +96,11 @@ def run_subscriber(args: argparse.Namespace) -> None:
     stamps: set[int] = set()
     latencies: list[float] = []
 
-    def on_image(msg: Image, info: dict[str, Any]) -> None:
+    def on_image(msg: Image) -> None:
         stamps.add(int(msg.header.stamp.nanosec))
-        latencies.append((info["received_timestamp"] - info["source_timestamp"]) / 1e6)
+        latencies.append((time.time_ns() - int(msg.header.frame_id)) / 1e6)
 
-    node.create_subscription(Image, args.topic, on_image, _subscriber_qos(args.subscriber))
+    subscription = _subscribe(node, args.subscriber, args.topic, on_image)
     print("ready", flush=True)
     deadline = time.monotonic() + args.frames / args.rate + 25
     last_count, last_change = 0, time.monotonic()
@@ -105,7 +114,9 @@ def run_subscriber(args: argparse.Namespace) -> None:
             break
     latencies.sort()
     p50 = latencies[len(latencies) // 2] if latencies else None
-    print(json.dumps({"received": len(stamps), "latency_p50_ms": p50}), flush=True)
+    lost = subscription.diagnostics.drops[f"lost before the node ({args.topic})"]
+    result = {"received": len(stamps), "counted_lost": lost, "latency_p50_ms": p50}
+    print(json.dumps(result), flush=True)
     node.destroy_node()
     rclpy.try_shutdown()
 
@@ -178,7 +189,8 @@ def main(argv: list[str] | None = None) -> None:
                     print(
                         f"{case['profile']:>28} {case['size']:>9} {args.rate:5.1f} Hz "
                         f"{publisher:>10} -> {subscriber:<11} {100 * case['delivered']:6.1f} % "
-                        f"(p50 {case['latency_p50_ms'] or float('nan'):.1f} ms)",
+                        f"(counted lost {case['counted_lost']}, "
+                        f"p50 {case['latency_p50_ms'] or float('nan'):.1f} ms)",
                         flush=True,
                     )
     args.out.parent.mkdir(parents=True, exist_ok=True)
