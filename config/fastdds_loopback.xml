@@ -20,7 +20,7 @@
         <maxInitialPeersRange>32</maxInitialPeersRange>
         <!-- Raw images: a 640x480 bgr8 frame is 0.9 MB in ~15 UDP fragments; with the kernel's
              default receive buffer (rmem_default, ~208 KiB) most frames overflowed it and best
-             effort does not resend (2-41 % arrived). 4 MiB holds a few 1920x1080 frames: 100 %
+             effort does not resend (2-41 % arrived). 4 MiB holds a few 1280x720 frames: 100 %
              at 640x480 and 1280x720 30 Hz (python -m dsposer_ros.ros.bench_images). Linux caps
              the request at net.core.rmem_max / wmem_max (raise them where they are smaller). -->
         <sendBufferSize>4194304</sendBufferSize>
