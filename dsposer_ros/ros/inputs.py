@@ -118,9 +118,8 @@ class InputSubscription:
         self.fell_back = True
         self.subscription = self._create(sensor_fallback_qos(old.qos_profile))
         self.node.destroy_subscription(old)
-        self.diagnostics.warn(
-            f"best effort on {self.topic}",
-            f"a best-effort publisher appeared on {self.topic}: subscribing best effort",
+        self.node.get_logger().info(
+            f"a best-effort publisher appeared on {self.topic}: subscribing best effort"
         )
 
 
