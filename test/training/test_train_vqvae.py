@@ -1,0 +1,82 @@
+"""VQ-VAE training CLI: runs, writes a self-describing checkpoint, resumes exactly; the export's
+ONNX graphs match torch and the onnxruntime codec reconstructs like the torch model."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from dsposer_ros.data.body_repr import encode_body
+from dsposer_ros.evaluation.body_reconstruction import OnnxBodyCodec, reconstruct
+from dsposer_ros.training import export_vqvae
+from dsposer_ros.training.body_data import synthetic_takes
+from dsposer_ros.training.train_vqvae import main
+
+TINY = [
+    "--data",
+    "synthetic",
+    "--synthetic-takes",
+    "4",
+    "--synthetic-frames",
+    "60",
+    "--width",
+    "16",
+    "--code-dim",
+    "8",
+    "--codebook-size",
+    "16",
+    "--depth",
+    "1",
+    "--batch",
+    "8",
+    "--eval-every",
+    "2",
+    "--warmup",
+    "2",
+    "--threads",
+    "1",
+    "--no-progress",
+    "--device",
+    "cpu",
+]
+
+
+def _log(run: Path) -> list[dict]:
+    return [json.loads(line) for line in (run / "log.jsonl").read_text().splitlines()]
+
+
+def test_train_then_resume_continues_the_same_run(tmp_path: Path) -> None:
+    main(["--out", str(tmp_path / "a"), "--steps", "3", *TINY])
+    ckpt = torch.load(tmp_path / "a" / "ckpt.pt", weights_only=False)
+    assert ckpt["step"] == 3 and ckpt["model_config"]["codebook_size"] == 16
+    assert set(ckpt["loss_weights"]) >= {"position", "velocity", "acceleration", "commitment"}
+    assert float(ckpt["model"]["body_std"].min()) > 0
+    main(["--out", str(tmp_path / "a"), "--steps", "6", *TINY])
+    main(["--out", str(tmp_path / "b"), "--steps", "6", *TINY])
+    resumed, straight = _log(tmp_path / "a"), _log(tmp_path / "b")
+    assert [r["step"] for r in resumed] == [2, 3, 4, 6]
+    assert resumed[-1]["loss"] == straight[-1]["loss"]  # seeded, generators in the checkpoint
+    assert all(np.isfinite(r["val_mpjpe_cm"]) for r in resumed)
+
+
+def test_export_parity_and_onnx_codec(tmp_path: Path) -> None:
+    main(["--out", str(tmp_path / "run"), "--steps", "4", *TINY])
+    export_vqvae.main(["--ckpt", str(tmp_path / "run" / "ckpt.pt"), "--out", str(tmp_path / "m")])
+    meta = json.loads((tmp_path / "m" / "body_vqvae.json").read_text())
+    assert meta["tokens"] == 40 and meta["codebook_size"] == 16 and meta["body_dim"] == 132
+    model, _ = export_vqvae.load_checkpoint(tmp_path / "run" / "ckpt.pt")
+    takes = synthetic_takes(3, 40, seed=9)
+    joints = np.stack([t[1] for t in takes])
+    rot6d = np.stack([t[2] for t in takes])
+    head = np.stack([t[3] for t in takes])
+    body = encode_body(joints, rot6d, head).body
+    res = export_vqvae.check_parity(model, tmp_path / "m", body)
+    assert res["codes_equal_fraction"] == 1.0 and res["max_abs_decoded"] < 1e-4
+    codec = OnnxBodyCodec(tmp_path / "m", threads=1)
+    pos, rot, codes = reconstruct(codec, joints, rot6d, head)
+    assert pos.shape == joints.shape and rot.shape == (3, 40, 22, 3, 3)
+    with torch.no_grad():
+        assert np.array_equal(codes, model.encode(torch.from_numpy(body)).numpy())
