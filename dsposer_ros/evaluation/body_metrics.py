@@ -153,12 +153,15 @@ def window_metrics(
 
 
 def summarise(per_window: dict[str, np.ndarray], groups: np.ndarray | None = None) -> dict:
-    """One table row: each metric's mean and ``<key>_ci95`` half-width, plus counts."""
+    """One table row: each metric's mean over groups and ``<key>_ci95`` half-width, plus counts
+    and ``mpjpe_cm_window_mean`` (every window weighted alike)."""
     row: dict[str, float | int] = {}
     for key, values in per_window.items():
         mean, half = mean_ci95(values, groups)
         row[key] = mean
         row[f"{key}_ci95"] = half
+    if "mpjpe_cm" in per_window:  # the plain window mean, for comparison with training logs
+        row["mpjpe_cm_window_mean"] = float(np.mean(per_window["mpjpe_cm"]))
     n = len(next(iter(per_window.values()))) if per_window else 0
     row["windows"] = int(n)
     row["groups"] = int(np.unique(groups).size) if groups is not None else int(n)

@@ -37,7 +37,7 @@ class VQVAEConfig:
     code_dim: int = 64
     codebook_size: int = 512
     stages: int = 2  # conv + residual stack per stage
-    depth: int = 3  # residual blocks per stage (dilations growth**0, growth**1, ...)
+    depth: int = 2  # residual blocks per stage (dilations growth**0, growth**1, ...)
     dilation_growth: int = 3
     stride: int = 1  # temporal stride per stage: 1 = one code per frame (paper); 2 halves T
     ema_decay: float = 0.99

@@ -3,7 +3,8 @@
     python -m dsposer_ros.training.export_vqvae --ckpt DIR/ckpt.pt --out models/body_vqvae
 
 Writes DIR/body_encoder.onnx, DIR/body_decoder.onnx and DIR/body_vqvae.json (the model config,
-the body-vector layout, training details and, with --parity-split, the torch/ONNX parity check).
+the body-vector layout, training details and, with --parity-split, the torch/ONNX parity check);
+each ONNX file also carries the model config in its metadata (key "dsposer_body_vqvae").
 Both graphs hold the normalisation and the codebook, so they take and give raw body vectors
 (dsposer_ros/data/body_repr.py).
 
@@ -30,6 +31,7 @@ FORMAT_VERSION = 1
 ENCODER_NAME = "body_encoder.onnx"
 DECODER_NAME = "body_decoder.onnx"
 JSON_NAME = "body_vqvae.json"
+METADATA_KEY = "dsposer_body_vqvae"
 BODY_LAYOUT = (
     "rot6d (22 joints x 6, row-major; joint 0 = pelvis rotation in the canonical frame, "
     "others local R_parent^T R_j); the head joint is placed on the headset; "
@@ -89,6 +91,15 @@ def export_onnx(model: BodyVQVAE, out_dir: Path, opset: int = 17) -> tuple[Path,
         **common,
     )
     return enc, dec
+
+
+def embed_config(path: Path, config: dict) -> None:
+    """Store the config in the ONNX file's metadata (key METADATA_KEY), so it travels with it."""
+    import onnx
+
+    model = onnx.load(str(path))
+    onnx.helper.set_model_props(model, {METADATA_KEY: json.dumps(config)})
+    onnx.save(model, str(path))
 
 
 def check_parity(model: BodyVQVAE, out_dir: Path, body: np.ndarray, tol: float = 1e-4) -> dict:
@@ -166,6 +177,16 @@ def main(argv: list[str] | None = None) -> int:
     model, ckpt = load_checkpoint(args.ckpt)
     args.out.mkdir(parents=True, exist_ok=True)
     enc, dec = export_onnx(model, args.out, args.opset)
+    for path in (enc, dec):
+        embed_config(
+            path,
+            {
+                "format_version": FORMAT_VERSION,
+                "model_config": model.cfg.to_dict(),
+                "body_layout": BODY_LAYOUT,
+                "training_step": ckpt["step"],
+            },
+        )
     extra = {}
     if args.parity_split:
         from dsposer_ros.data.body_repr import encode_body

@@ -117,11 +117,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--code-dim", type=int, default=64)
     p.add_argument("--codebook-size", type=int, default=512)
     p.add_argument("--stages", type=int, default=2)
-    p.add_argument("--depth", type=int, default=3)
+    p.add_argument("--depth", type=int, default=2)
     p.add_argument("--stride", type=int, default=1, help="temporal stride per stage (paper: 1)")
     p.add_argument("--steps", type=int, default=20000)
-    p.add_argument("--batch", type=int, default=128, help="global batch (windows per step)")
-    p.add_argument("--lr", type=float, default=1e-3)
+    p.add_argument("--batch", type=int, default=64, help="global batch (windows per step)")
+    p.add_argument("--lr", type=float, default=2e-3)
     p.add_argument("--warmup", type=int, default=200)
     p.add_argument("--weight-decay", type=float, default=0.0)
     p.add_argument("--w-position", type=float, default=LossWeights.position)
@@ -136,7 +136,8 @@ def build_parser() -> argparse.ArgumentParser:
         help="stop (and save) after this much training time; also the LR horizon",
     )
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--threads", type=int, default=2, help="torch threads per process")
+    # One thread: on 2 shared cores a second intra-op thread spins more than it computes.
+    p.add_argument("--threads", type=int, default=1, help="torch threads per process")
     p.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto")
     p.add_argument("--no-progress", action="store_true")
     return p

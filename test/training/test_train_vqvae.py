@@ -67,6 +67,12 @@ def test_export_parity_and_onnx_codec(tmp_path: Path) -> None:
     export_vqvae.main(["--ckpt", str(tmp_path / "run" / "ckpt.pt"), "--out", str(tmp_path / "m")])
     meta = json.loads((tmp_path / "m" / "body_vqvae.json").read_text())
     assert meta["tokens"] == 40 and meta["codebook_size"] == 16 and meta["body_dim"] == 132
+    import onnx
+
+    props = {
+        p.key: p.value for p in onnx.load(str(tmp_path / "m" / "body_decoder.onnx")).metadata_props
+    }
+    assert json.loads(props[export_vqvae.METADATA_KEY])["model_config"]["codebook_size"] == 16
     model, _ = export_vqvae.load_checkpoint(tmp_path / "run" / "ckpt.pt")
     takes = synthetic_takes(3, 40, seed=9)
     joints = np.stack([t[1] for t in takes])
