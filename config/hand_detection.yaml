@@ -6,6 +6,9 @@
     head_topic: /hmd/pose
     output_topic: /hands/observations
     head_tolerance_s: 0.02
+    head_wait_s: 1.0              # hands wait for the head stream to pass their stamp; only if no
+                                  # head pose comes for this long (steady time) are they gated with
+                                  # the poses there are
     fov:
       cone_deg: 90.0              # full cone angle around the headset's forward (x) axis
       camera_horizontal_deg: 0.0  # > 0 (with vertical) adds a rectangular camera field of view

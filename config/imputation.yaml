@@ -9,7 +9,8 @@
     window: 0                     # T_w frames; 0 = the model's (40)
     stride: 20                    # T_s: publish every 20 frames (the paper's one-sample setting)
     min_frames: 10                # publish partial windows once 10 frames exist
-    max_hand_latency_s: 0.2       # wait this long for a frame's hands before treating them unseen
+    max_hand_latency_s: 1.0       # frames wait for the hand stream to pass their stamp; only if no
+                                  # hands come for this long (steady time) are they released unseen
     max_gap_s: 0.5                # longer gaps in the head stream reset the window
     threads: 2
     head_topic: /hmd/pose

@@ -3,6 +3,11 @@
 bag_player -> hand_detection (simulated field of view) -> imputation -> bag_recorder, each its own
 process on loopback DDS. Afterwards the recorded bag is turned into a figure (ground truth,
 observations and imputed hands with their uncertainty), metrics and a short summary.
+
+Any rate gives the same result: the player plays only what the graph uses, keeps at most a second
+of bag time ahead of the graph's answers (flow control on /hands/observations and /hands/imputed),
+and at the end the nodes are stopped upstream first, each handling what it has queued before it
+exits, so every message reaches the recording.
 """
 
 from __future__ import annotations
@@ -24,8 +29,17 @@ RECORDED_TOPICS = [
     "/hands/imputed",
     "/diagnostics",
 ]
-# Topics of the graph's own nodes that must be up before the bag starts.
+# Topics of the graph's own nodes that must be up before the bag starts; their header stamps
+# also tell the player how far the graph has got (flow control).
 GRAPH_TOPICS = ["/hands/observations", "/hands/imputed"]
+# What each hand_detection mode takes from the bag; ground truth is for the report.
+PLAYED_TOPICS = {
+    "simulated_fov": ["/hmd/pose", "/ground_truth/hands"],
+    "device": ["/hmd/pose", "/hands/device"],
+    "video": ["/hmd/pose", "/camera/image_raw", "/camera/image_raw/compressed",
+              "/camera/camera_info"],
+}  # fmt: skip
+EVALUATION_TOPICS = ["/ground_truth/hands", "/ground_truth/body"]
 
 
 def run_demo(
@@ -41,6 +55,8 @@ def run_demo(
     source = Path(bag) if bag is not None else find_resource(DEFAULT_BAG)
     with BagReader(source) as reader:
         duration_s = (reader.end_time_ns - reader.start_time_ns) / 1e9
+        in_bag = set(reader.topics())
+    played = [t for t in dict.fromkeys(PLAYED_TOPICS[mode] + EVALUATION_TOPICS) if t in in_bag]
     out_dir = Path(out_dir)
     recorded = out_dir / "recorded"
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -54,7 +70,7 @@ def run_demo(
         detection_params: dict[str, object] = {"mode": mode, "use_sim_time": True}
         if mode == "video":
             detection_params.update(video_params_from_bag(source))
-        graph.start("hand_detection", detection_params)
+        detection = graph.start("hand_detection", detection_params)
         imputation_params: dict[str, object] = {"use_sim_time": True}
         if model_dir is not None:
             imputation_params["model_dir"] = str(model_dir)
@@ -65,13 +81,15 @@ def run_demo(
         _wait_for_log(imputation, "active", startup_timeout_s)
         _wait_for_log(recorder, "recording /hands/imputed", startup_timeout_s)
         player = graph.start(
-            "bag_player", {"bag": str(source), "rate": rate, "wait_for_subscribers_s": 20.0}
-        )
+            "bag_player",
+            {"bag": str(source), "rate": rate, "topics": played, "wait_for_subscribers_s": 20.0,
+             "flow.progress_topics": GRAPH_TOPICS},
+        )  # fmt: skip
         limit = startup_timeout_s + (duration_s / rate if rate > 0 else duration_s) * 3
         if graph.wait(player, limit) != 0:
             raise DsposerError(f"bag_player failed; log:\n{player.log()[-2000:]}")
-        time.sleep(1.0)  # the last window travels through imputation and into the recorder
-        graph.stop_all()
+        for proc in (detection, imputation, recorder):  # upstream first: each drains its queue
+            graph.stop(proc, timeout_s=30.0)
         for proc in graph.processes:
             if "Traceback" in proc.log():
                 raise DsposerError(f"{proc.name} crashed; log: {proc.log_path}")

@@ -7,6 +7,7 @@ head pose nearest in time, so a replayed bag exercises the chain as a headset wo
 
 from __future__ import annotations
 
+import bisect
 from collections import deque
 from dataclasses import dataclass, field
 
@@ -18,9 +19,13 @@ from dsposer_ros.signals.visibility import FovConfig, hands_visible
 
 @dataclass
 class HeadPoseBuffer:
-    """Recent head poses by stamp, for nearest-stamp lookup (a jump back in time clears it)."""
+    """Recent head poses by stamp, for nearest-stamp lookup (a jump back in time clears it).
 
-    max_age_ns: int = 2_000_000_000
+    Users trim it as their own stream moves on (`discard_before`); `max_age_ns` only bounds
+    memory where that stream stops, so a head stream running ahead does not lose the poses the
+    slower stream still needs."""
+
+    max_age_ns: int = 10_000_000_000
     _poses: deque[tuple[int, np.ndarray, np.ndarray]] = field(default_factory=deque, init=False)
 
     def add(self, stamp_ns: int, position: np.ndarray, quat_xyzw: np.ndarray) -> bool:
@@ -32,19 +37,33 @@ class HeadPoseBuffer:
         if self._poses and stamp_ns < self._poses[-1][0]:
             self._poses.clear()
         self._poses.append((stamp_ns, np.asarray(position, float), np.asarray(quat_xyzw, float)))
-        while self._poses and self._poses[-1][0] - self._poses[0][0] > self.max_age_ns:
-            self._poses.popleft()
+        self.discard_before(stamp_ns - self.max_age_ns)
         return True
+
+    def discard_before(self, stamp_ns: int) -> None:
+        while self._poses and self._poses[0][0] < stamp_ns:
+            self._poses.popleft()
 
     @property
     def newest_stamp_ns(self) -> int | None:
         return self._poses[-1][0] if self._poses else None
 
+    def nearest_with_distance(
+        self, stamp_ns: int, tolerance_ns: int
+    ) -> tuple[int, np.ndarray, np.ndarray] | None:
+        """(|stamp difference|, position, quaternion) of the nearest pose (the earlier on a tie)."""
+        i = bisect.bisect_left(self._poses, stamp_ns, key=lambda p: p[0])
+        best = None
+        for j in (i - 1, i):
+            if 0 <= j < len(self._poses):
+                distance = abs(self._poses[j][0] - stamp_ns)
+                if distance <= tolerance_ns and (best is None or distance < best[0]):
+                    best = (distance, self._poses[j][1], self._poses[j][2])
+        return best
+
     def nearest(self, stamp_ns: int, tolerance_ns: int) -> tuple[np.ndarray, np.ndarray] | None:
-        best = min(self._poses, key=lambda p: abs(p[0] - stamp_ns), default=None)
-        if best is None or abs(best[0] - stamp_ns) > tolerance_ns:
-            return None
-        return best[1], best[2]
+        found = self.nearest_with_distance(stamp_ns, tolerance_ns)
+        return None if found is None else (found[1], found[2])
 
 
 @dataclass

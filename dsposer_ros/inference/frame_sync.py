@@ -1,12 +1,22 @@
 """Streaming frames for the imputation node: head poses + hand observations -> model windows.
 
 The head arrives densely (30-1000 Hz), the hand observations later and sparser (detection takes
-time). `FrameAssembler` turns both into frames on the model's frame rate: each accepted head pose
-opens a frame, the hand observation with the nearest stamp (within half a period) joins it, and a
-frame is released once its hands arrived or once the head has moved on by `max_hand_latency_s`
-(the hands then count as not seen). Out-of-order and duplicate stamps are dropped, a gap longer
-than `max_gap_s` or a jump back in time (a bag loop) resets, and a burst beyond `max_pending`
-frames drops the oldest. Every drop and reset is reported, never raised: a node keeps serving.
+time), on separate topics. `FrameAssembler` turns both into frames on the model's frame rate, and
+only the stamps decide which frames exist and which hands they get, never the order or the speed
+in which the messages arrive (a bag played as fast as possible gives what it gives at 1x):
+
+- Frames: the head poses nearest to a grid at the model's period (`HeadResampler`).
+- Hands: each frame takes the hand observation nearest its stamp (within half a period). The hand
+  stream comes in stamp order, one observation per input frame whether a hand is seen or not, so
+  its newest stamp is a watermark: once it has reached a frame's stamp no nearer observation can
+  come, and the frame is released (unseen if no observation was near).
+- Only when the hand stream falls silent (hand detection stalled or dead) for
+  `max_hand_latency_s` of steady time are frames that waited that long released as unseen.
+
+A gap longer than `max_gap_s` in the head stream or a jump back in time (a bag loop) resets the
+window; frames before it still wait for their hands, and the reset is released after them. A
+burst beyond `max_pending` frames (or hand observations) drops the oldest. Out-of-order and
+duplicate stamps are dropped. Every drop and reset is reported, never raised: a node keeps serving.
 
 `SlidingWindow` keeps the newest T_w frames as the model's arrays and says when a stride is due.
 No rclpy here; stamps are integer nanoseconds.
@@ -14,11 +24,14 @@ No rclpy here; stamps are integer nanoseconds.
 
 from __future__ import annotations
 
+import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from dsposer_ros.inference.head_resampler import HeadResampler, HeadSample
 from dsposer_ros.signals.tracking import HeadSignalStream
 
 
@@ -29,6 +42,10 @@ class Frame:
     head_quat_xyzw: np.ndarray  # (4,) unit quaternion
     hands: np.ndarray | None = None  # (2, D) hand vectors (NaN where not visible)
     visible: np.ndarray | None = None  # (2,) bool
+    # Pairing state while the frame waits for its hands.
+    arrived_ns: int = 0  # steady clock when the frame was made
+    hand_stamp_ns: int | None = None  # stamp of the nearest hand observation so far
+    final: bool = False  # no nearer hand observation can come
 
 
 @dataclass(frozen=True)
@@ -55,27 +72,39 @@ class StreamEvents:
 
 
 @dataclass
+class _Hands:
+    stamp_ns: int
+    visible: np.ndarray  # (2,) bool
+    hands: np.ndarray  # (2, D)
+    near_a_frame: bool = False
+
+
+@dataclass
 class FrameAssembler:
     frame_rate_hz: float = 30.0
-    max_hand_latency_s: float = 0.2
+    max_hand_latency_s: float = 1.0  # steady time; only while the hand stream is silent
     max_gap_s: float = 0.5
     max_pending: int = 256
-    _pending: deque[Frame] = field(default_factory=deque, init=False)
-    _early_hands: deque[tuple[int, np.ndarray, np.ndarray]] = field(
-        default_factory=deque, init=False
-    )
+    clock: Callable[[], int] = time.monotonic_ns  # steady clock, ns
+    _resampler: HeadResampler = field(init=False)
+    _pending: deque[Frame | Reset] = field(default_factory=deque, init=False)
+    _hands: deque[_Hands] = field(default_factory=deque, init=False)  # for frames still to come
     _last_head_ns: int | None = field(default=None, init=False)
-    _last_frame_ns: int | None = field(default=None, init=False)
-    _last_released_ns: int | None = field(default=None, init=False)
+    _newest_frame_ns: int | None = field(default=None, init=False)
+    _hand_watermark_ns: int | None = field(default=None, init=False)
+    _last_hand_arrival_ns: int | None = field(default=None, init=False)
+    _released_ns: int | None = field(default=None, init=False)
+
+    def __post_init__(self) -> None:
+        self._resampler = HeadResampler(self.period_ns)
 
     @property
     def period_ns(self) -> int:
         return round(1e9 / self.frame_rate_hz)
 
-    def reset(self) -> None:
-        self._pending.clear()
-        self._early_hands.clear()
-        self._last_head_ns = self._last_frame_ns = self._last_released_ns = None
+    @property
+    def _tolerance_ns(self) -> int:
+        return self.period_ns // 2
 
     def add_head(self, stamp_ns: int, position: np.ndarray, quat_xyzw: np.ndarray) -> StreamEvents:
         events = StreamEvents()
@@ -85,31 +114,22 @@ class FrameAssembler:
         if not np.all(np.isfinite(position)) or norm < 0.5 or norm > 1.5:
             events.drops.append("head pose not finite or not a rotation")
             return events
-        quat = quat / norm
         if self._last_head_ns is not None:
             if stamp_ns < self._last_head_ns - self.period_ns:
-                events.ordered.append(Reset("time jumped backwards (bag loop or clock reset)"))
-                self.reset()
+                # A new timeline: frames of the old one go out with what they have.
+                self._restart_head("time jumped backwards (bag loop or clock reset)", events)
+                self._release_all(events)
+                self._hands.clear()
+                self._newest_frame_ns = self._hand_watermark_ns = self._released_ns = None
             elif stamp_ns <= self._last_head_ns:
                 events.drops.append("head pose out of order or duplicate")
                 return events
+            elif stamp_ns - self._last_head_ns > self.max_gap_s * 1e9:
+                gap_s = (stamp_ns - self._last_head_ns) / 1e9
+                self._restart_head(f"gap of {gap_s:.2f} s in the head stream", events)
         self._last_head_ns = stamp_ns
-        if self._last_frame_ns is not None:
-            since = stamp_ns - self._last_frame_ns
-            if since < 0.75 * self.period_ns:
-                return self._release(events)  # faster than the frame rate: decimate
-            if since > self.max_gap_s * 1e9:
-                self._flush(events)
-                events.ordered.append(Reset(f"gap of {since / 1e9:.2f} s in the head stream"))
-                self.reset()
-                self._last_head_ns = stamp_ns
-        frame = Frame(stamp_ns, position, quat)
-        self._pending.append(frame)
-        self._last_frame_ns = stamp_ns
-        self._attach_early_hands(frame)
-        if len(self._pending) > self.max_pending:
-            self._pending.popleft()
-            events.drops.append("burst: too many frames waiting for hands")
+        for sample in self._resampler.add(HeadSample(stamp_ns, position, quat / norm)):
+            self._new_frame(sample, events)
         return self._release(events)
 
     def add_hands(self, stamp_ns: int, visible: np.ndarray, hands: np.ndarray) -> StreamEvents:
@@ -120,68 +140,113 @@ class FrameAssembler:
         if np.any(~np.isfinite(hands[visible])):
             events.drops.append("hand observation not finite")
             return events
-        if self._last_released_ns is not None and stamp_ns <= self._last_released_ns:
-            events.drops.append("hand observation too late or out of order")
-            return events
-        frame = self._nearest_pending(stamp_ns)
-        if frame is None:
-            if self._last_frame_ns is None or stamp_ns > self._last_frame_ns:
-                self._early_hands.append((stamp_ns, visible, hands))
-                while len(self._early_hands) > self.max_pending:
-                    self._early_hands.popleft()
-                    events.drops.append("burst: too many hand observations ahead of the head")
-            else:
-                events.drops.append("hand observation matches no head frame")
-            return events
-        if frame.visible is not None:
-            events.drops.append("duplicate hand observation for a frame")
-            return events
-        _attach(frame, visible, hands)
+        self._last_hand_arrival_ns = self.clock()
+        if self._hand_watermark_ns is not None:
+            if stamp_ns < self._hand_watermark_ns - self.period_ns:
+                self._hands.clear()  # the hand stream's timeline restarted (a bag loop)
+            elif stamp_ns <= self._hand_watermark_ns:
+                events.drops.append("hand observation out of order or duplicate")
+                return self._release(events)
+        if self._released_ns is not None and stamp_ns + self._tolerance_ns < self._released_ns:
+            # Only after the hand stream was silent for max_hand_latency_s.
+            events.drops.append("hand observation too late (its frame was released)")
+            return self._release(events)
+        self._hand_watermark_ns = stamp_ns
+        sample = _Hands(stamp_ns, visible, np.where(visible[:, None], hands, np.nan))
+        for frame in self._pending:
+            if isinstance(frame, Frame) and not frame.final:
+                self._offer(frame, sample)
+                if stamp_ns >= frame.stamp_ns:
+                    frame.final = True
+        self._hands.append(sample)
+        self._forget_old_hands(events)
+        while len(self._hands) > self.max_pending:
+            self._hands.popleft()
+            events.drops.append("burst: too many hand observations ahead of the head")
         return self._release(events)
 
-    def _nearest_pending(self, stamp_ns: int) -> Frame | None:
-        tolerance = self.period_ns // 2
-        best = min(self._pending, key=lambda f: abs(f.stamp_ns - stamp_ns), default=None)
-        if best is None or abs(best.stamp_ns - stamp_ns) > tolerance:
-            return None
-        return best
+    def expire(self) -> StreamEvents:
+        """Release frames that waited `max_hand_latency_s` while no hand observation came."""
+        return self._release(StreamEvents())
 
-    def _attach_early_hands(self, frame: Frame) -> None:
-        tolerance = self.period_ns // 2
-        keep: deque[tuple[int, np.ndarray, np.ndarray]] = deque()
-        for stamp, visible, hands in self._early_hands:
-            if abs(stamp - frame.stamp_ns) <= tolerance and frame.visible is None:
-                _attach(frame, visible, hands)
-            elif stamp > frame.stamp_ns:
-                keep.append((stamp, visible, hands))
-        self._early_hands = keep
+    def reset(self) -> None:
+        self._pending.clear()
+        self._hands.clear()
+        self._resampler.reset()
+        self._last_head_ns = self._newest_frame_ns = self._hand_watermark_ns = None
+        self._released_ns = None
+
+    # -- internals -------------------------------------------------------------------------
+
+    def _restart_head(self, reason: str, events: StreamEvents) -> None:
+        self._resampler.reset()
+        self._pending.append(Reset(reason))
+
+    def _new_frame(self, sample: HeadSample, events: StreamEvents) -> None:
+        frame = Frame(
+            sample.stamp_ns, sample.position, sample.quat_xyzw,
+            arrived_ns=self.clock(),
+        )  # fmt: skip
+        for hand in self._hands:
+            self._offer(frame, hand)
+        watermark = self._hand_watermark_ns
+        frame.final = watermark is not None and watermark >= frame.stamp_ns
+        self._pending.append(frame)
+        self._newest_frame_ns = frame.stamp_ns
+        self._forget_old_hands(events)
+        if sum(isinstance(f, Frame) for f in self._pending) > self.max_pending:
+            oldest = next(i for i, f in enumerate(self._pending) if isinstance(f, Frame))
+            del self._pending[oldest]
+            events.drops.append("burst: too many frames waiting for hands")
+
+    def _offer(self, frame: Frame, hand: _Hands) -> None:
+        """Give the frame this hand observation if it is the nearest so far (earlier on a tie)."""
+        distance = abs(hand.stamp_ns - frame.stamp_ns)
+        if distance > self._tolerance_ns:
+            return
+        hand.near_a_frame = True
+        best = frame.hand_stamp_ns
+        if best is not None and distance >= abs(best - frame.stamp_ns):
+            return
+        frame.hand_stamp_ns = hand.stamp_ns
+        frame.visible = hand.visible.copy()
+        frame.hands = hand.hands.copy()
+
+    def _forget_old_hands(self, events: StreamEvents) -> None:
+        """Hands too old for any frame still to come (frames come in stamp order)."""
+        if self._newest_frame_ns is None:
+            return
+        oldest_useful = self._newest_frame_ns - self._tolerance_ns
+        while self._hands and self._hands[0].stamp_ns < oldest_useful:
+            if not self._hands.popleft().near_a_frame:
+                events.drops.append("hand observation matches no head frame")
 
     def _release(self, events: StreamEvents) -> StreamEvents:
-        deadline = None if self._last_head_ns is None else (
-            self._last_head_ns - int(self.max_hand_latency_s * 1e9)
-        )
+        now = self.clock()
+        latency_ns = int(self.max_hand_latency_s * 1e9)
+        arrival = self._last_hand_arrival_ns
+        silent = arrival is None or now - arrival >= latency_ns
         while self._pending:
-            frame = self._pending[0]
-            if frame.visible is None and (deadline is None or frame.stamp_ns > deadline):
-                break
-            events.ordered.append(self._finish(self._pending.popleft()))
+            entry = self._pending[0]
+            if isinstance(entry, Frame):
+                if not entry.final and not (silent and now - entry.arrived_ns >= latency_ns):
+                    break
+                self._finish(entry)
+            events.ordered.append(self._pending.popleft())
         return events
 
-    def _flush(self, events: StreamEvents) -> None:
+    def _release_all(self, events: StreamEvents) -> None:
         while self._pending:
-            events.ordered.append(self._finish(self._pending.popleft()))
+            entry = self._pending.popleft()
+            if isinstance(entry, Frame):
+                self._finish(entry)
+            events.ordered.append(entry)
 
-    def _finish(self, frame: Frame) -> Frame:
+    def _finish(self, frame: Frame) -> None:
         if frame.visible is None:
             frame.visible = np.zeros(2, dtype=bool)
             frame.hands = np.full((2, 1), np.nan)  # not seen: no values
-        self._last_released_ns = frame.stamp_ns
-        return frame
-
-
-def _attach(frame: Frame, visible: np.ndarray, hands: np.ndarray) -> None:
-    frame.visible = visible.copy()
-    frame.hands = np.where(visible[:, None], hands, np.nan)
+        self._released_ns = frame.stamp_ns
 
 
 @dataclass

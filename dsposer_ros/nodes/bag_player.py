@@ -2,8 +2,14 @@
 
 What `ros2 bag play` does where rosbag2 is missing: original timing scaled by `rate` (rate <= 0:
 as fast as possible), optional loop (the clock then jumps back; downstream nodes reset), optional
-wait for subscribers so a test or a demo loses no first message. Exits when the bag is done
-unless `loop` is set.
+wait for subscribers (on every played topic, or on `wait_for_topics`) so a test or a demo loses no
+first message. Exits when the bag is done unless `loop` is set.
+
+Flow control (`flow.progress_topics`): the player reads the header stamps the graph publishes on
+those topics and keeps its bag time at most `flow.max_lead_s` ahead of the graph's answer on each
+(dsposer_ros/bags/pacing.py), so a replay as fast as possible goes as fast as the graph can take
+and no queue overflows: the graph computes what it computes at 1x. If the graph stops answering
+for `flow.stall_timeout_s`, the player warns and plays on unpaced until it answers again.
 """
 
 from __future__ import annotations
@@ -11,6 +17,7 @@ from __future__ import annotations
 import sys
 import threading
 import time
+from typing import Any
 
 from rclpy.duration import Duration
 from rclpy.node import Node
@@ -18,6 +25,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rosgraph_msgs.msg import Clock
 
 from dsposer_ros.bags.io import BagMessage, BagReader
+from dsposer_ros.bags.pacing import LeadLimiter
 from dsposer_ros.errors import DsposerError
 from dsposer_ros.ros.diagnostics import DiagnosticsReporter
 from dsposer_ros.ros.msg_types import message_class
@@ -41,9 +49,39 @@ class BagPlayer(Node):
             self,
             "wait_for_subscribers_s",
             0.0,
-            "Wait up to this long until every played topic has a subscriber.",
+            "Wait up to this long until every played topic (or every wait_for_topics topic) has "
+            "a subscriber, and every flow.progress_topics topic a publisher.",
             min_value=0.0,
         )
+        self.wait_for_topics = declare(
+            self, "wait_for_topics", [],
+            "Played topics to wait for subscribers on; empty: every played topic.",
+            string_array=True,
+        )  # fmt: skip
+        self.progress_topics = declare(
+            self, "flow.progress_topics", [],
+            "Flow control: topics whose header stamps say how far the graph has got (e.g. "
+            "/hands/observations, /hands/imputed); empty: no flow control.",
+            string_array=True,
+        )  # fmt: skip
+        self.max_lead_s = declare(
+            self, "flow.max_lead_s", 1.0,
+            "Flow control: play at most this much bag time ahead of the graph's answer on each "
+            "progress topic (more than the longest it goes without answering, e.g. a stride).",
+            min_value=0.01,
+        )  # fmt: skip
+        self.pause_s = declare(
+            self, "flow.pause_s", 0.25,
+            "Flow control: after a pause in the bag longer than this the lead counts afresh "
+            "(nodes reset at gaps and never answer the frames before them).",
+            min_value=0.0,
+        )  # fmt: skip
+        self.stall_timeout_s = declare(
+            self, "flow.stall_timeout_s", 2.0,
+            "Flow control: if the graph answers nothing for this long (steady time), play on "
+            "unpaced until it answers again.",
+            min_value=0.1,
+        )  # fmt: skip
         self.start_delay_s = declare(
             self, "start_delay_s", 0.0, "Pause before the first message.", min_value=0.0
         )
@@ -52,9 +90,14 @@ class BagPlayer(Node):
         )
         self.diagnostics = DiagnosticsReporter(self)
         self.exit_code = 0
+        self.drain_on_stop = False  # Ctrl-C stops playback at once
         self._done = threading.Event()
         self._stop = threading.Event()
-        self._topic_publishers: dict[str, object] = {}
+        self._topic_publishers: dict[str, Any] = {}
+        self._limiters: dict[str, LeadLimiter] = {}
+        self._progress = threading.Condition()
+        self._last_answer = time.monotonic()
+        self._unpaced = False
         self._clock_pub = self.create_publisher(Clock, "/clock", QoSProfile(depth=10))
         try:
             self._reader = BagReader(self.bag_path)
@@ -97,23 +140,105 @@ class BagPlayer(Node):
 
     def close(self) -> None:
         self._stop.set()
+        with self._progress:
+            self._progress.notify_all()
 
     def _wait_for_subscribers(self) -> None:
+        waited = {
+            t: p
+            for t, p in self._topic_publishers.items()
+            if not self.wait_for_topics or t in self.wait_for_topics
+        }
         deadline = time.monotonic() + self.wait_for_subscribers_s
         while time.monotonic() < deadline and not self._stop.is_set():
-            if all(p.get_subscription_count() > 0 for p in self._topic_publishers.values()):
+            if all(p.get_subscription_count() > 0 for p in waited.values()):
                 return
             time.sleep(0.05)
-        lonely = [t for t, p in self._topic_publishers.items() if p.get_subscription_count() == 0]
+        lonely = [t for t, p in waited.items() if p.get_subscription_count() == 0]
         if lonely:
             self.get_logger().warning(f"starting without subscribers on {lonely}")
+
+    # -- flow control ----------------------------------------------------------------------
+
+    def _subscribe_progress(self) -> None:
+        """Subscribe to each progress topic once its publisher is there (its type comes from
+        the graph)."""
+        deadline = time.monotonic() + max(self.wait_for_subscribers_s, 1.0)
+        pending = set(self.progress_topics)
+        subscriptions = []
+        while pending and not self._stop.is_set():
+            types = dict(self.get_topic_names_and_types())
+            for topic in sorted(pending):
+                if len(types.get(topic, [])) == 1:
+                    subscriptions.append(self._subscribe_one(topic, types[topic][0]))
+                    pending.discard(topic)
+            if not pending or time.monotonic() > deadline:
+                break
+            time.sleep(0.05)
+        if pending:
+            self.get_logger().warning(f"no flow control on {sorted(pending)}: no publisher")
+        while time.monotonic() < deadline and not self._stop.is_set():
+            if all(s.get_publisher_count() > 0 for s in subscriptions):
+                break
+            time.sleep(0.05)
+        time.sleep(0.2)  # matching completes on the publishers' side a moment later
+        if self._limiters:
+            self.get_logger().info(
+                f"flow control: at most {self.max_lead_s} s ahead of {sorted(self._limiters)}"
+            )
+
+    def _subscribe_one(self, topic: str, msgtype: str) -> Any:
+        infos = self.get_publishers_info_by_topic(topic)
+        best_effort = any(i.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT for i in infos)
+        reliability = ReliabilityPolicy.BEST_EFFORT if best_effort else ReliabilityPolicy.RELIABLE
+        qos = QoSProfile(depth=100, reliability=reliability)
+        self._limiters[topic] = LeadLimiter(int(self.max_lead_s * 1e9), int(self.pause_s * 1e9))
+
+        def on_answer(msg: Any, topic: str = topic) -> None:
+            stamp = msg.header.stamp
+            with self._progress:
+                self._limiters[topic].answered(stamp.sec * 1_000_000_000 + stamp.nanosec)
+                self._last_answer = time.monotonic()
+                self._unpaced = False
+                self._progress.notify_all()
+
+        return self.create_subscription(
+            message_class(msgtype), topic, self.diagnostics.guard(on_answer), qos
+        )
+
+    def _wait_for_graph(self, log_time_ns: int) -> float:
+        """Block until every progress topic allows this message; -> seconds waited."""
+        start = time.monotonic()
+        with self._progress:
+            while not self._stop.is_set() and not self._unpaced:
+                if all(lim.may_play(log_time_ns) for lim in self._limiters.values()):
+                    break
+                silent = time.monotonic() - max(self._last_answer, start)
+                if silent >= self.stall_timeout_s:
+                    self._unpaced = True
+                    self.diagnostics.drop(
+                        "flow control: the graph stopped answering; playing on unpaced",
+                        f"no answer on {sorted(self._limiters)} for {self.stall_timeout_s} s",
+                    )
+                    break
+                self._progress.wait(self.stall_timeout_s - silent)
+            for limiter in self._limiters.values():
+                limiter.played(log_time_ns)
+        return time.monotonic() - start
+
+    # -- playback --------------------------------------------------------------------------
 
     def _play(self) -> None:
         try:
             if self.wait_for_subscribers_s > 0:
                 self._wait_for_subscribers()
+            if self.progress_topics:
+                self._subscribe_progress()
             time.sleep(self.start_delay_s)
             while not self._stop.is_set():
+                with self._progress:
+                    for limiter in self._limiters.values():
+                        limiter.restart()
                 self._play_once()
                 if not self.loop:
                     break
@@ -141,6 +266,9 @@ class BagPlayer(Node):
                 return
             if bag_start is None:
                 bag_start = message.log_time_ns
+            if self._limiters:
+                # Time spent waiting for the graph does not count against the rate.
+                wall_start += self._wait_for_graph(message.log_time_ns)
             if self.rate > 0:
                 due = wall_start + (message.log_time_ns - bag_start) * 1e-9 / self.rate
                 delay = due - time.monotonic()

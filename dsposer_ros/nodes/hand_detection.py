@@ -7,12 +7,19 @@ Modes (parameter `mode`):
   the field of view. Source DEVICE_TRACKING.
 - `video`: hands detected in the egocentric camera image and lifted to 3D (see
   dsposer_ros/nodes/video_hands.py). Source EGOCENTRIC_VIDEO.
-Every output frame carries both hands, visible or not, stamped like its input.
+Every output frame carries both hands, visible or not, stamped like its input, and outputs come
+in input order: downstream, the newest stamp on /hands/observations says how far detection got.
+
+Ground-truth and device hands are gated with the head pose nearest their stamp. They wait until
+the head stream has passed their stamp (no nearer pose can come), so the pairing is the same
+whatever the order and speed in which the two topics arrive; only when no head pose comes for
+`head_wait_s` (steady time) are waiting hands decided with the poses there are.
 """
 
 from __future__ import annotations
 
 import sys
+import time
 from collections import deque
 
 import numpy as np
@@ -24,7 +31,7 @@ from dsposer_ros.detection.fov_gate import FovGate, HeadPoseBuffer
 from dsposer_ros.ros.conversions import pose_stamped_to_numpy, pose_to_numpy, stamp_ns
 from dsposer_ros.ros.diagnostics import DiagnosticsReporter
 from dsposer_ros.ros.node_main import run_node
-from dsposer_ros.ros.params import declare
+from dsposer_ros.ros.params import declare, steady_timer
 from dsposer_ros.ros.qos import chain_qos, sensor_qos
 from dsposer_ros.signals.visibility import FovConfig, RectFov
 
@@ -69,6 +76,14 @@ class HandDetectionNode(Node):
             "Largest stamp difference between hands and head pose.",
             min_value=0.0,
         )
+        self.head_wait_s = declare(
+            self,
+            "head_wait_s",
+            1.0,
+            "Hands wait for the head stream to pass their stamp; only when no head pose has come "
+            "for this long (steady time) are they gated with the poses there are.",
+            min_value=0.0,
+        )
         self.min_confidence = declare(
             self,
             "device.min_confidence",
@@ -95,8 +110,10 @@ class HandDetectionNode(Node):
             self.diagnostics.guard(self._on_head),
             sensor_qos(),
         )
-        # Hands that arrived before the head pose of their stamp wait here (bounded).
-        self._waiting: deque[HandObservations] = deque(maxlen=64)
+        # Hands that arrived before the head stream passed their stamp wait here (bounded).
+        self._waiting: deque[HandObservations] = deque(maxlen=1024)
+        self._last_head_arrival = time.monotonic()
+        steady_timer(self, 0.25, self.diagnostics.guard(self._on_head_silence))
         if self.mode == "simulated_fov":
             topic = declare(self, "input_topic", "/ground_truth/hands", "Ground-truth hands.")
             self.create_subscription(
@@ -134,8 +151,16 @@ class HandDetectionNode(Node):
         if not self.heads.add(stamp, position, quat):
             self.diagnostics.drop("head pose not finite")
             return
+        self._last_head_arrival = time.monotonic()
+        self._gate_waiting(final=False)
+
+    def _on_head_silence(self) -> None:
+        if self._waiting and time.monotonic() - self._last_head_arrival >= self.head_wait_s:
+            self._gate_waiting(final=True)  # the head stream stopped: decide with what there is
+
+    def _gate_waiting(self, final: bool) -> None:
         while self._waiting:
-            if not self._gate_world_hands(self._waiting[0]):
+            if not self._gate_world_hands(self._waiting[0], final):
                 break
             self._waiting.popleft()
 
@@ -148,11 +173,11 @@ class HandDetectionNode(Node):
                 self.diagnostics.drop("hands waited too long for a head pose")
             self._waiting.append(msg)
 
-    def _gate_world_hands(self, msg: HandObservations) -> bool:
+    def _gate_world_hands(self, msg: HandObservations, final: bool = False) -> bool:
         """Publish the gated hands; False if they must wait for a newer head pose."""
         stamp = stamp_ns(msg.header.stamp)
         tolerance = int(self.head_tolerance_s * 1e9)
-        head = self.heads.nearest(stamp, tolerance)
+        found = self.heads.nearest_with_distance(stamp, tolerance)
         hands = [msg.left, msg.right]
         positions = np.array([pose_to_numpy(h.wrist_pose)[0] for h in hands])
         known = np.array([h.visible for h in hands]) & np.isfinite(positions).all(axis=1)
@@ -164,13 +189,18 @@ class HandDetectionNode(Node):
             source = HandObservation.SOURCE_SIMULATED_FOV
             gate = True
         if gate:
-            if head is None:
-                newest = self.heads.newest_stamp_ns
-                if newest is None or newest < stamp + tolerance:
-                    return False  # the head pose for this stamp may still come
+            # Head poses come in stamp order: once one is this far past the stamp, no pose
+            # nearer than the nearest found can still come.
+            reach = tolerance if found is None else found[0]
+            newest = self.heads.newest_stamp_ns
+            if not final and (newest is None or newest < stamp + reach):
+                return False
+            # Later hands have later stamps: poses this old are no use to them.
+            self.heads.discard_before(stamp - tolerance)
+            if found is None:
                 self.diagnostics.drop("no head pose near the hands' stamp")
                 return True
-            known &= self.gate.visible(head[0], head[1], np.nan_to_num(positions))
+            known &= self.gate.visible(found[1], found[2], np.nan_to_num(positions))
         out = HandObservations(header=msg.header)
         out.left, out.right = (
             _observed(h, bool(v), source) for h, v in zip(hands, known, strict=True)

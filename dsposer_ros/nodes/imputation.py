@@ -32,7 +32,7 @@ from dsposer_ros.ros.conversions import (
 from dsposer_ros.ros.lifecycle import AutostartLifecycleNode
 from dsposer_ros.ros.markers import imputed_hand_markers
 from dsposer_ros.ros.node_main import run_node
-from dsposer_ros.ros.params import declare
+from dsposer_ros.ros.params import declare, steady_timer
 from dsposer_ros.ros.qos import chain_qos, sensor_qos
 
 
@@ -52,7 +52,7 @@ class ImputationNode(AutostartLifecycleNode):
             self,
             "frame_rate_hz",
             30.0,
-            "Model frame rate; faster head poses are decimated.",
+            "Model frame rate; faster head poses are resampled to it (nearest stamp).",
             min_value=1.0,
         )
         self.window = declare(
@@ -69,8 +69,9 @@ class ImputationNode(AutostartLifecycleNode):
         self.max_hand_latency_s = declare(
             self,
             "max_hand_latency_s",
-            0.2,
-            "Wait this long (head time) for a frame's hand observation before treating it unseen.",
+            1.0,
+            "Frames wait for the hand stream to reach their stamp; only while no hand observation "
+            "arrives (detection stalled) are frames that waited this long (steady time) unseen.",
             min_value=0.0,
         )
         self.max_gap_s = declare(
@@ -105,6 +106,10 @@ class ImputationNode(AutostartLifecycleNode):
             length = self.imputer.window
         self.assembler = FrameAssembler(
             self.frame_rate_hz, self.max_hand_latency_s, self.max_gap_s, max_pending=8 * length
+        )
+        # Frames otherwise wait for the hand stream; this only acts when it has stopped.
+        self._expiry = steady_timer(
+            self, max(0.05, self.max_hand_latency_s / 4), self.diagnostics.guard(self._expire)
         )
         self.sliding = SlidingWindow(
             length, self.stride, self.imputer.hand_dimensions, min(self.min_frames, length)
@@ -164,6 +169,10 @@ class ImputationNode(AutostartLifecycleNode):
             self.diagnostics.drop(problem)
         self.diagnostics.count("hand observations")
         self._handle(self.assembler.add_hands(stamp_ns(msg.header.stamp), visible, hands))
+
+    def _expire(self) -> None:
+        if self.imputer is not None:
+            self._handle(self.assembler.expire())
 
     def _handle(self, events: StreamEvents) -> None:
         for reason in events.drops:

@@ -1,11 +1,23 @@
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 
-from dsposer_ros.inference.frame_sync import FrameAssembler, SlidingWindow
+from dsposer_ros.inference.frame_sync import FrameAssembler, SlidingWindow, StreamEvents
 
 PERIOD = 33_333_333
 IDENTITY = np.array([0.0, 0.0, 0.0, 1.0])
+
+
+class FakeClock:
+    """Steady time that moves only when the test says so."""
+
+    def __init__(self) -> None:
+        self.now_ns = 0
+
+    def __call__(self) -> int:
+        return self.now_ns
 
 
 def hands(x: float) -> np.ndarray:
@@ -29,6 +41,19 @@ def feed(assembler: FrameAssembler, n: int, start: int = 0, hand_every: int = 1)
     return frames, drops, resets
 
 
+def collect(events: list[StreamEvents]) -> tuple[list, list[str]]:
+    """Frames as comparable tuples (resets as strings), and the drops."""
+    out, drops = [], []
+    for ev in events:
+        drops += ev.drops
+        for e in ev.ordered:
+            if hasattr(e, "stamp_ns"):
+                out.append((e.stamp_ns, tuple(e.visible), np.nan_to_num(e.hands[:, :1]).tobytes()))
+            else:
+                out.append(e.reason)
+    return out, drops
+
+
 def test_frames_pair_head_and_hands_in_order() -> None:
     frames, drops, resets = feed(FrameAssembler(), 10)
     assert [f.stamp_ns for f in frames] == [i * PERIOD for i in range(10)]
@@ -37,12 +62,71 @@ def test_frames_pair_head_and_hands_in_order() -> None:
     assert not drops and not resets
 
 
+def test_pairing_does_not_depend_on_arrival_order() -> None:
+    """Heads and hands are separate topics: whichever comes first, and however far ahead, the
+    frames and their hands are the same (a bag played as fast as possible as at 1x)."""
+    heads = [("head", i * PERIOD + (i % 3) * 1_000_000) for i in range(60)]
+    hand = [("hands", i * PERIOD) for i in range(60) if i not in (17, 18)]  # detection skipped 2
+    heads += [("head", 3_000_000_000 + i * PERIOD) for i in range(30)]  # a gap: the window resets
+    hand += [("hands", 3_000_000_000 + i * PERIOD) for i in range(30)]
+    rng = np.random.default_rng(0)
+
+    def run(order: list[tuple[str, int]]) -> tuple[list, list[str]]:
+        a = FrameAssembler(clock=FakeClock())  # steady time stands still: no deadline release
+        events = []
+        for kind, stamp in order:
+            if kind == "head":
+                events.append(a.add_head(stamp, np.array([stamp * 1e-9, 0, 1.6]), IDENTITY))
+            else:
+                i = stamp // PERIOD
+                events.append(a.add_hands(stamp, np.array([i % 4 == 0, i % 5 == 0]), hands(i)))
+        return collect(events)
+
+    interleaved = [e for pair in itertools.zip_longest(heads, hand) for e in pair if e]
+    reference, drops = run(interleaved)
+    assert sum(isinstance(e, tuple) for e in reference) == 90
+    assert [e for e in reference if isinstance(e, str)] == ["gap of 1.03 s in the head stream"]
+    assert not drops
+    orders = [heads + hand, hand + heads, list(reversed(interleaved[::-1]))]
+    for _ in range(5):  # random interleavings; each stream keeps its own order
+        kinds = rng.permutation(["head"] * len(heads) + ["hands"] * len(hand))
+        h, g = iter(heads), iter(hand)
+        orders.append([next(h) if k == "head" else next(g) for k in kinds])
+    for order in orders:
+        assert run(order)[0] == reference
+    # Frames whose detection never came are not seen; their neighbours are.
+    frames = [e for e in reference if isinstance(e, tuple)]
+    assert frames[16][1] == (True, False) and frames[17][1] == (False, False)
+
+
+def test_frames_wait_for_hands_while_the_hand_stream_is_alive() -> None:
+    clock = FakeClock()
+    a = FrameAssembler(max_hand_latency_s=0.2, clock=clock)
+    for i in range(30):  # heads one second ahead of slow hands
+        assert not a.add_head(i * PERIOD, np.zeros(3), IDENTITY).frames
+    frames = []
+    for i in range(30):
+        clock.now_ns += 100_000_000  # 0.1 s per hand: slow, but the stream is alive
+        frames += a.add_hands(i * PERIOD, np.array([True, True]), hands(i)).frames
+        frames += a.expire().frames
+    assert len(frames) == 30 and all(f.visible.all() for f in frames)
+
+
 def test_missing_hands_released_after_latency_as_not_seen() -> None:
-    a = FrameAssembler(max_hand_latency_s=0.1)
+    clock = FakeClock()
+    a = FrameAssembler(max_hand_latency_s=0.1, clock=clock)
     frames, _, _ = feed(a, 10, hand_every=0)
-    # 0.1 s = 3 frames: the newest ones still wait for hands.
-    assert len(frames) == 6
-    assert not any(f.visible.any() for f in frames)
+    assert not frames  # they wait for hands, however far the head has moved on
+    clock.now_ns += 50_000_000
+    assert not a.expire().frames
+    clock.now_ns += 60_000_000  # the hand stream has been silent for the latency
+    frames = a.expire().frames
+    assert len(frames) == 10 and not any(f.visible.any() for f in frames)
+    # Hands for released frames are too late; newer frames still take theirs.
+    assert a.add_hands(5 * PERIOD, np.array([True, True]), hands(5)).drops
+    ev = a.add_head(10 * PERIOD, np.zeros(3), IDENTITY)
+    ev2 = a.add_hands(10 * PERIOD, np.array([True, True]), hands(10))
+    assert not ev.frames and len(ev2.frames) == 1 and ev2.frames[0].visible.all()
 
 
 def test_hands_arriving_before_the_head_are_kept() -> None:
@@ -52,6 +136,17 @@ def test_hands_arriving_before_the_head_are_kept() -> None:
     assert len(ev.frames) == 1 and ev.frames[0].visible.all()
 
 
+def test_nearest_hand_observation_wins() -> None:
+    a = FrameAssembler(clock=FakeClock())
+    a.add_head(0, np.zeros(3), IDENTITY)  # frame 0, then a frame at ~P waits for its hands
+    a.add_hands(0, np.array([True, True]), hands(0))
+    a.add_head(PERIOD, np.zeros(3), IDENTITY)
+    a.add_hands(PERIOD - 10_000_000, np.array([True, False]), hands(1))
+    assert not a.add_hands(PERIOD - 4_000_000, np.array([False, True]), hands(2)).frames
+    ev = a.add_hands(PERIOD + 6_000_000, np.array([True, True]), hands(3))  # farther: loses
+    assert [tuple(f.visible) for f in ev.frames] == [(False, True)]
+
+
 def test_duplicates_out_of_order_and_nan_are_dropped() -> None:
     a = FrameAssembler()
     feed(a, 5)
@@ -59,7 +154,8 @@ def test_duplicates_out_of_order_and_nan_are_dropped() -> None:
     assert a.add_head(4 * PERIOD, np.zeros(3), IDENTITY).drops
     assert a.add_head(5 * PERIOD, np.array([np.nan, 0, 0]), IDENTITY).drops
     assert a.add_head(5 * PERIOD, np.zeros(3), np.zeros(4)).drops
-    assert a.add_hands(2 * PERIOD, np.array([True, False]), hands(2)).drops
+    assert a.add_hands(4 * PERIOD, np.array([True, False]), hands(4)).drops  # duplicate
+    assert a.add_hands(4 * PERIOD - 5_000_000, np.array([True, False]), hands(4)).drops
     ev = a.add_head(5 * PERIOD, np.zeros(3), IDENTITY)
     assert not ev.drops
     bad = hands(5)
@@ -67,6 +163,15 @@ def test_duplicates_out_of_order_and_nan_are_dropped() -> None:
     assert a.add_hands(5 * PERIOD, np.array([True, False]), bad).drops
     assert not a.add_hands(5 * PERIOD, np.array([True, False]), hands(5)).drops
     assert a.add_hands(5 * PERIOD, np.array([True, False]), hands(5)).drops  # duplicate
+
+
+def test_hands_near_no_frame_are_reported() -> None:
+    a = FrameAssembler()
+    feed(a, 3)
+    a.add_hands(3 * PERIOD, np.array([True, False]), hands(3))
+    a.add_hands(4 * PERIOD, np.array([True, False]), hands(4))  # no head pose at 3 or 4
+    ev = a.add_head(6 * PERIOD, np.zeros(3), IDENTITY)
+    assert ev.drops.count("hand observation matches no head frame") == 2
 
 
 def test_time_jump_back_and_gap_reset() -> None:
@@ -79,11 +184,14 @@ def test_time_jump_back_and_gap_reset() -> None:
 
 
 def test_fast_head_is_decimated_to_the_frame_rate() -> None:
-    a = FrameAssembler(frame_rate_hz=30.0, max_hand_latency_s=0.0)
+    a = FrameAssembler(frame_rate_hz=30.0)
     frames = []
-    for i in range(120):  # 1 s at 120 Hz
-        frames += a.add_head(i * PERIOD // 4, np.zeros(3), IDENTITY).frames
-    assert 29 <= len(frames) <= 31
+    for i in range(121):  # 1 s at 120 Hz, hands only at the model's frames
+        stamp = i * PERIOD // 4
+        frames += a.add_head(stamp, np.zeros(3), IDENTITY).frames
+        frames += a.add_hands(stamp, np.array([True, True]), hands(i)).frames
+    assert [f.stamp_ns for f in frames] == [k * PERIOD for k in range(31)]
+    assert all(f.visible.all() for f in frames)
 
 
 def test_burst_is_bounded() -> None:
@@ -111,15 +219,20 @@ def test_sliding_window_stride_and_length() -> None:
     assert np.allclose(head[1:, 15], 0.01)
 
 
-def test_gap_releases_old_frames_before_the_reset() -> None:
-    a = FrameAssembler(max_hand_latency_s=10.0)  # frames wait for hands that never come
+def test_frames_before_a_gap_wait_for_their_hands_then_the_reset() -> None:
+    a = FrameAssembler(clock=FakeClock())
     for i in range(5):
         a.add_head(i * PERIOD, np.zeros(3), IDENTITY)
-    ev = a.add_head(100 * PERIOD, np.zeros(3), IDENTITY)
-    kinds = [type(e).__name__ for e in ev.ordered]
-    assert kinds == ["Frame"] * 5 + ["Reset"]
+    ev = a.add_head(100 * PERIOD, np.zeros(3), IDENTITY)  # the head is past a gap already
+    assert not ev.ordered
+    ordered = []
+    for i in [*range(5), 100]:  # their hands come late
+        ordered += a.add_hands(i * PERIOD, np.array([i == 2, False]), hands(i)).ordered
+    kinds = [type(e).__name__ for e in ordered]
+    assert kinds == ["Frame"] * 5 + ["Reset", "Frame"]
+    assert [bool(f.visible[0]) for f in ordered[:5]] == [False, False, True, False, False]
     window = SlidingWindow(length=40, stride=1, hand_dimensions=9)
-    for frame in ev.frames:
+    for frame in ordered[:5]:
         window.push(frame)  # frames never seen still push (all hands invisible)
     _, _, hand_arr, visible = window.arrays()
-    assert not visible.any() and np.isfinite(hand_arr).all()
+    assert visible.sum() == 1 and np.isfinite(hand_arr).all()
