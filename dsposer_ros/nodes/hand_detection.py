@@ -11,23 +11,23 @@ Every output frame carries both hands, visible or not, stamped like its input, a
 in input order: downstream, the newest stamp on /hands/observations says how far detection got.
 
 Ground-truth and device hands are gated with the head pose nearest their stamp. They wait until
-the head stream has passed their stamp (no nearer pose can come), so the pairing is the same
-whatever the order and speed in which the two topics arrive; only when no head pose comes for
-`head_wait_s` (steady time) are waiting hands decided with the poses there are.
+the head stream has passed their stamp (dsposer_ros/detection/head_pairing.py), so the pairing is
+the same whatever the order and speed in which the two topics arrive; only when no head pose comes
+for `head_wait_s` (steady time) are waiting hands decided with the poses there are.
 """
 
 from __future__ import annotations
 
 import sys
 import time
-from collections import deque
 
 import numpy as np
 from dsposer_msgs.msg import HandObservation, HandObservations
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
 
-from dsposer_ros.detection.fov_gate import FovGate, HeadPoseBuffer
+from dsposer_ros.detection.fov_gate import FovGate
+from dsposer_ros.detection.head_pairing import HeadPairing, HeadPose, PairingEvents
 from dsposer_ros.ros.conversions import pose_stamped_to_numpy, pose_to_numpy, stamp_ns
 from dsposer_ros.ros.diagnostics import DiagnosticsReporter
 from dsposer_ros.ros.node_main import run_node
@@ -101,7 +101,8 @@ class HandDetectionNode(Node):
         if self.rect_h_deg > 0 and self.rect_v_deg > 0:
             rect = RectFov(self.rect_h_deg, self.rect_v_deg, pitch_down_deg=self.rect_pitch_deg)
         self.gate = FovGate(FovConfig(self.cone_deg if self.cone_deg > 0 else None, rect))
-        self.heads = HeadPoseBuffer()
+        self.pairing = HeadPairing(int(self.head_tolerance_s * 1e9))
+        self.heads = self.pairing.heads  # video mode looks up image stamps here
         reliable = chain_qos()
         self.publisher = self.create_publisher(HandObservations, self.output_topic, reliable)
         self.create_subscription(
@@ -110,8 +111,6 @@ class HandDetectionNode(Node):
             self.diagnostics.guard(self._on_head),
             sensor_qos(),
         )
-        # Hands that arrived before the head stream passed their stamp wait here (bounded).
-        self._waiting: deque[HandObservations] = deque(maxlen=1024)
         self._last_head_arrival = time.monotonic()
         steady_timer(self, 0.25, self.diagnostics.guard(self._on_head_silence))
         if self.mode == "simulated_fov":
@@ -141,72 +140,52 @@ class HandDetectionNode(Node):
             self.diagnostics.drop("head pose in the wrong frame", msg.header.frame_id)
             return
         stamp, position, quat = pose_stamped_to_numpy(msg)
-        newest = self.heads.newest_stamp_ns
-        if newest is not None and stamp < newest:
-            # A bag loop or clock reset: hands waiting for a head pose of the old timeline
-            # would wait for ever (the buffer of head poses clears itself).
+        events = self.pairing.add_head(stamp, position, quat)
+        if events.time_jumped:
             self.get_logger().warning("time jumped backwards: resetting")
             self.diagnostics.count("time jumps")
-            self._waiting.clear()
-        if not self.heads.add(stamp, position, quat):
-            self.diagnostics.drop("head pose not finite")
-            return
         self._last_head_arrival = time.monotonic()
-        self._gate_waiting(final=False)
+        self._handle(events)
 
     def _on_head_silence(self) -> None:
-        if self._waiting and time.monotonic() - self._last_head_arrival >= self.head_wait_s:
-            self._gate_waiting(final=True)  # the head stream stopped: decide with what there is
-
-    def _gate_waiting(self, final: bool) -> None:
-        while self._waiting:
-            if not self._gate_world_hands(self._waiting[0], final):
-                break
-            self._waiting.popleft()
+        if self.pairing.waiting and time.monotonic() - self._last_head_arrival >= self.head_wait_s:
+            self._handle(self.pairing.flush())  # the head stream stopped: decide with what there is
 
     def _on_world_hands(self, msg: HandObservations) -> None:
         if msg.header.frame_id and msg.header.frame_id != self.world_frame:
             self.diagnostics.drop("hands in the wrong frame", msg.header.frame_id)
             return
-        if self._waiting or not self._gate_world_hands(msg):
-            if len(self._waiting) == self._waiting.maxlen:
-                self.diagnostics.drop("hands waited too long for a head pose")
-            self._waiting.append(msg)
+        if self.mode == "device" and not self.device_fov:
+            self._gate_world_hands(msg, None)  # no head pose needed
+            return
+        self._handle(self.pairing.add_hands(stamp_ns(msg.header.stamp), msg))
 
-    def _gate_world_hands(self, msg: HandObservations, final: bool = False) -> bool:
-        """Publish the gated hands; False if they must wait for a newer head pose."""
-        stamp = stamp_ns(msg.header.stamp)
-        tolerance = int(self.head_tolerance_s * 1e9)
-        found = self.heads.nearest_with_distance(stamp, tolerance)
+    def _handle(self, events: PairingEvents) -> None:
+        for reason in events.drops:
+            self.diagnostics.drop(reason)
+        for msg, head in events.decided:
+            if head is None:
+                self.diagnostics.drop("no head pose near the hands' stamp")
+                continue
+            self._gate_world_hands(msg, head)
+
+    def _gate_world_hands(self, msg: HandObservations, head: HeadPose | None) -> None:
+        """Publish the hands, gated by the field of view seen from `head` (None: no gate)."""
         hands = [msg.left, msg.right]
         positions = np.array([pose_to_numpy(h.wrist_pose)[0] for h in hands])
         known = np.array([h.visible for h in hands]) & np.isfinite(positions).all(axis=1)
         if self.mode == "device":
             known &= np.array([h.confidence >= self.min_confidence for h in hands])
             source = HandObservation.SOURCE_DEVICE_TRACKING
-            gate = self.device_fov
         else:
             source = HandObservation.SOURCE_SIMULATED_FOV
-            gate = True
-        if gate:
-            # Head poses come in stamp order: once one is this far past the stamp, no pose
-            # nearer than the nearest found can still come.
-            reach = tolerance if found is None else found[0]
-            newest = self.heads.newest_stamp_ns
-            if not final and (newest is None or newest < stamp + reach):
-                return False
-            # Later hands have later stamps: poses this old are no use to them.
-            self.heads.discard_before(stamp - tolerance)
-            if found is None:
-                self.diagnostics.drop("no head pose near the hands' stamp")
-                return True
-            known &= self.gate.visible(found[1], found[2], np.nan_to_num(positions))
+        if head is not None:
+            known &= self.gate.visible(head[0], head[1], np.nan_to_num(positions))
         out = HandObservations(header=msg.header)
         out.left, out.right = (
             _observed(h, bool(v), source) for h, v in zip(hands, known, strict=True)
         )
         self._publish(out, int(known.sum()))
-        return True
 
     def _publish(self, msg: HandObservations, n_visible: int) -> None:
         self.publisher.publish(msg)
