@@ -48,9 +48,6 @@ class LeadLimiter:
             self._since_ns = log_time_ns
         self._last_played_ns = log_time_ns
 
-    def lead_ns(self, log_time_ns: int) -> int:
-        return log_time_ns - self._count_from() if self._since_ns is not None else 0
-
     def _count_from(self) -> int:
         assert self._since_ns is not None
         if self._answered_ns is None:
