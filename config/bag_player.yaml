@@ -6,5 +6,11 @@
     loop: false
     publish_clock: true
     wait_for_subscribers_s: 0.0
+    wait_for_topics: []           # topics to wait for subscribers on; empty: every played topic
     start_delay_s: 0.0
     queue_depth: 1000
+    flow:                         # flow control: never run further ahead of the graph than this
+      progress_topics: []         # e.g. [/hands/observations, /hands/imputed]; empty: off
+      max_lead_s: 1.0             # bag time ahead of the graph's newest answer on each topic
+      pause_s: 0.25               # after a longer pause in the bag the lead counts afresh
+      stall_timeout_s: 2.0        # no answer this long: play on unpaced until one comes

@@ -21,6 +21,7 @@ DELEGATED = {
     "evaluate-imputer": ("dsposer_ros.evaluation.imputation", "evaluate imputation on a split"),
     "bench-imputer": ("dsposer_ros.evaluation.bench_imputer", "time the imputer in onnxruntime"),
     "bench-detection": ("dsposer_ros.detection.bench", "time hand detection per frame"),
+    "bench-replay": ("dsposer_ros.evaluation.bench_replay", "time a max-rate replay (graph)"),
     "data-stats": ("dsposer_ros.data.stats", "visibility statistics of the motion data"),
     "make-bags": ("dsposer_ros.bags.converters.make_bundled", "rebuild the bundled bags"),
 }

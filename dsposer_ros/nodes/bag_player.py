@@ -98,6 +98,7 @@ class BagPlayer(Node):
         self._progress = threading.Condition()
         self._last_answer = time.monotonic()
         self._unpaced = False
+        self._clock_ns: int | None = None
         self._clock_pub = self.create_publisher(Clock, "/clock", QoSProfile(depth=10))
         try:
             self._reader = BagReader(self.bag_path)
@@ -278,7 +279,9 @@ class BagPlayer(Node):
         self.get_logger().info(f"played {self.diagnostics.counts['played']} messages")
 
     def _publish(self, message: BagMessage) -> None:
-        if self.publish_clock:
+        # Once per bag time: messages recorded together need one tick, not one each.
+        if self.publish_clock and message.log_time_ns != self._clock_ns:
+            self._clock_ns = message.log_time_ns
             clock = Clock()
             clock.clock.sec, clock.clock.nanosec = divmod(message.log_time_ns, 1_000_000_000)
             self._clock_pub.publish(clock)
