@@ -101,8 +101,9 @@ class HandDetectionNode(Node):
         if self.rect_h_deg > 0 and self.rect_v_deg > 0:
             rect = RectFov(self.rect_h_deg, self.rect_v_deg, pitch_down_deg=self.rect_pitch_deg)
         self.gate = FovGate(FovConfig(self.cone_deg if self.cone_deg > 0 else None, rect))
-        self.pairing = HeadPairing(int(self.head_tolerance_s * 1e9))
-        self.heads = self.pairing.heads  # video mode looks up image stamps here
+        # Images are large: fewer of them wait for their head pose.
+        waiting = 64 if self.mode == "video" else 1024
+        self.pairing = HeadPairing(int(self.head_tolerance_s * 1e9), max_waiting=waiting)
         reliable = chain_qos()
         self.publisher = self.create_publisher(HandObservations, self.output_topic, reliable)
         self.create_subscription(
@@ -126,7 +127,10 @@ class HandDetectionNode(Node):
         elif self.mode == "video":
             from dsposer_ros.nodes.video_hands import VideoHandSource
 
-            self.video = VideoHandSource(self, self.heads, self._publish)
+            self.video = VideoHandSource(
+                self, lambda stamp, job: self._handle(self.pairing.add_hands(stamp, job)),
+                self._publish,
+            )  # fmt: skip
         else:
             self.diagnostics.error(f"unknown mode {self.mode!r}; expected one of {MODES}")
             self.exit_code = 2
@@ -164,10 +168,12 @@ class HandDetectionNode(Node):
         for reason in events.drops:
             self.diagnostics.drop(reason)
         for msg, head in events.decided:
-            if head is None:
+            if self.mode == "video":
+                self.video.detect(msg, head)
+            elif head is None:
                 self.diagnostics.drop("no head pose near the hands' stamp")
-                continue
-            self._gate_world_hands(msg, head)
+            else:
+                self._gate_world_hands(msg, head)
 
     def _gate_world_hands(self, msg: HandObservations, head: HeadPose | None) -> None:
         """Publish the hands, gated by the field of view seen from `head` (None: no gate)."""

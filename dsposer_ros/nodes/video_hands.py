@@ -2,8 +2,9 @@
 
 The camera's pose in the headset frame is a parameter (`video.camera_in_head`: x y z qx qy qz qw,
 camera body frame x forward, y left, z up); the world pose of the camera comes from the head pose
-nearest the image stamp. The hand model loads at start; if it is missing the node keeps serving,
-reports it on /diagnostics and tries again every 5 s.
+nearest the image stamp (an image waits until the head stream has passed its stamp:
+dsposer_ros/detection/head_pairing.py, through the node). The hand model loads at start; if it is
+missing the node keeps serving, reports it on /diagnostics and tries again every 5 s.
 
 Guided search (`video.guided`, off by default): the node also subscribes to the imputed hand
 trajectories (/hands/imputed) and uses their mean and variance to skip the palm detector on frames
@@ -23,7 +24,6 @@ from dsposer_msgs.msg import HandObservation, HandObservations, ImputedHandTraje
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 
-from dsposer_ros.detection.fov_gate import HeadPoseBuffer
 from dsposer_ros.detection.lift import CameraIntrinsics, optical_pose_from_body
 from dsposer_ros.errors import DsposerError
 from dsposer_ros.geometry import quat_to_matrix
@@ -39,10 +39,12 @@ class VideoHandSource:
     def __init__(
         self,
         node: Node,
-        heads: HeadPoseBuffer,
+        pair: Callable[[int, Any], None],
         publish: Callable[[HandObservations, int], None],
     ) -> None:
-        self.node, self.heads, self.publish = node, heads, publish
+        """`pair(stamp, job)` finds the head pose of an image; the node then calls
+        `detect(job, head)`."""
+        self.node, self.pair, self.publish = node, pair, publish
         self.diagnostics = node.diagnostics  # type: ignore[attr-defined]
         self.world_frame = node.world_frame  # type: ignore[attr-defined]
         image_topic = declare(node, "video.image_topic", "/camera/image_raw", "Camera images.")
@@ -68,9 +70,6 @@ class VideoHandSource:
             "Publish the lifted wrist orientation (has_orientation); off: position only, for "
             "the position-only imputation model.",
         )  # fmt: skip
-        self.head_tolerance_ns = int(
-            node.head_tolerance_s * 1e9  # type: ignore[attr-defined]
-        )
         guided = declare(
             node, "video.guided", False,
             "Guide the hand search by /hands/imputed (skip the palm detector where no hand can be "
@@ -191,11 +190,15 @@ class VideoHandSource:
         if self.intrinsics is None:
             self.diagnostics.drop("no valid camera_info yet")
             return
-        stamp = stamp_ns(header.stamp)
-        head = self.heads.nearest(stamp, self.head_tolerance_ns)
+        self.pair(stamp_ns(header.stamp), (header, decode))
+
+    def detect(self, job: tuple[Any, Callable[[], tuple[np.ndarray, str]]], head: Any) -> None:
+        """Detect and publish the hands of one image, seen from `head` (None: no pose near)."""
+        header, decode = job
         if head is None:
             self.diagnostics.drop("no head pose near the image stamp")
             return
+        stamp = stamp_ns(header.stamp)
         try:
             image, encoding = decode()
             t_world_head = _pose_matrix(np.concatenate(head))
