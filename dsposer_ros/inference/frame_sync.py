@@ -166,8 +166,11 @@ class FrameAssembler:
         return self._release(events)
 
     def expire(self) -> StreamEvents:
-        """Release frames that waited `max_hand_latency_s` while no hand observation came."""
-        return self._release(StreamEvents())
+        """Release frames that waited `max_hand_latency_s` while no hand observation came.
+
+        Only this call applies the deadline (a node calls it from a timer): a head pose handled
+        right after the node itself was busy must not release frames whose hands are queued."""
+        return self._release(StreamEvents(), deadline=True)
 
     def reset(self) -> None:
         self._pending.clear()
@@ -221,11 +224,11 @@ class FrameAssembler:
             if not self._hands.popleft().near_a_frame:
                 events.drops.append("hand observation matches no head frame")
 
-    def _release(self, events: StreamEvents) -> StreamEvents:
+    def _release(self, events: StreamEvents, deadline: bool = False) -> StreamEvents:
         now = self.clock()
         latency_ns = int(self.max_hand_latency_s * 1e9)
         arrival = self._last_hand_arrival_ns
-        silent = arrival is None or now - arrival >= latency_ns
+        silent = deadline and (arrival is None or now - arrival >= latency_ns)
         while self._pending:
             entry = self._pending[0]
             if isinstance(entry, Frame):

@@ -113,6 +113,7 @@ class HandDetectionNode(Node):
             sensor_qos(),
         )
         self._last_head_arrival = time.monotonic()
+        self._heads_seen = self._heads_at_last_tick = 0
         steady_timer(self, 0.25, self.diagnostics.guard(self._on_head_silence))
         if self.mode == "simulated_fov":
             topic = declare(self, "input_topic", "/ground_truth/hands", "Ground-truth hands.")
@@ -149,10 +150,15 @@ class HandDetectionNode(Node):
             self.get_logger().warning("time jumped backwards: resetting")
             self.diagnostics.count("time jumps")
         self._last_head_arrival = time.monotonic()
+        self._heads_seen += 1
         self._handle(events)
 
     def _on_head_silence(self) -> None:
-        if self.pairing.waiting and time.monotonic() - self._last_head_arrival >= self.head_wait_s:
+        # Only after a whole timer period without a head pose (not just this node being busy).
+        quiet = self._heads_seen == self._heads_at_last_tick
+        self._heads_at_last_tick = self._heads_seen
+        silent_s = time.monotonic() - self._last_head_arrival
+        if quiet and self.pairing.waiting and silent_s >= self.head_wait_s:
             self._handle(self.pairing.flush())  # the head stream stopped: decide with what there is
 
     def _on_world_hands(self, msg: HandObservations) -> None:

@@ -108,6 +108,7 @@ class ImputationNode(AutostartLifecycleNode):
             self.frame_rate_hz, self.max_hand_latency_s, self.max_gap_s, max_pending=8 * length
         )
         # Frames otherwise wait for the hand stream; this only acts when it has stopped.
+        self._hands_at_last_tick = -1
         self._expiry = steady_timer(
             self, max(0.05, self.max_hand_latency_s / 4), self.diagnostics.guard(self._expire)
         )
@@ -171,8 +172,12 @@ class ImputationNode(AutostartLifecycleNode):
         self._handle(self.assembler.add_hands(stamp_ns(msg.header.stamp), visible, hands))
 
     def _expire(self) -> None:
-        if self.imputer is not None:
+        # Only after a whole period without a hand observation: if this node was busy (an
+        # inference), hands queued meanwhile are handled before the next tick.
+        hands = self.diagnostics.counts["hand observations"]
+        if self.imputer is not None and hands == self._hands_at_last_tick:
             self._handle(self.assembler.expire())
+        self._hands_at_last_tick = hands
 
     def _handle(self, events: StreamEvents) -> None:
         for reason in events.drops:
