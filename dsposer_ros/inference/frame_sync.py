@@ -13,9 +13,15 @@ in which the messages arrive (a bag played as fast as possible gives what it giv
 - Only when the hand stream falls silent (hand detection stalled or dead) for
   `max_hand_latency_s` of steady time are frames that waited that long released as unseen.
 
-A gap longer than `max_gap_s` in the head stream or a jump back in time (a bag loop) resets the
-window; frames before it still wait for their hands, and the reset is released after them. A
-burst beyond `max_pending` frames (or hand observations) drops the oldest. Out-of-order and
+A gap longer than `max_gap_s` in the head stream resets the window; frames before it still wait
+for their hands, and the reset is released after them. A jump back in time (a bag loop) starts a
+new timeline, and may reach the two streams in either order: frames of the old timeline go out
+with the hands they have, hands that looped before the heads wait for the heads' new frames, and
+hands still on the old timeline are dropped. A stray old hand observation is recognised when the
+hands go on to fit the current frames, a stray old head pose when the hands go on for
+`max_loop_skew_s` past the heads' jump without jumping themselves; the streams are then back in
+step. A burst beyond `max_pending` frames (or hand observations) drops
+the oldest. Out-of-order and
 duplicate stamps are dropped. Every drop and reset is reported, never raised: a node keeps serving.
 
 `SlidingWindow` keeps the newest T_w frames as the model's arrays and says when a stride is due.
@@ -76,6 +82,7 @@ class _Hands:
     stamp_ns: int
     visible: np.ndarray  # (2,) bool
     hands: np.ndarray  # (2, D)
+    timeline: int = 0
     near_a_frame: bool = False
 
 
@@ -85,10 +92,14 @@ class FrameAssembler:
     max_hand_latency_s: float = 1.0  # steady time; only while the hand stream is silent
     max_gap_s: float = 0.5
     max_pending: int = 256
+    max_loop_skew_s: float = 2.0  # hand stamps past a head jump back: it was no loop
     clock: Callable[[], int] = time.monotonic_ns  # steady clock, ns
     _resampler: HeadResampler = field(init=False)
     _pending: deque[Frame | Reset] = field(default_factory=deque, init=False)
     _hands: deque[_Hands] = field(default_factory=deque, init=False)  # for frames still to come
+    _head_timeline: int = field(default=0, init=False)  # jumps back in time so far, per stream
+    _hand_timeline: int = field(default=0, init=False)
+    _hands_at_head_jump_ns: int | None = field(default=None, init=False)
     _last_head_ns: int | None = field(default=None, init=False)
     _newest_frame_ns: int | None = field(default=None, init=False)
     _hand_watermark_ns: int | None = field(default=None, init=False)
@@ -119,8 +130,10 @@ class FrameAssembler:
                 # A new timeline: frames of the old one go out with what they have.
                 self._restart_head("time jumped backwards (bag loop or clock reset)", events)
                 self._release_all(events)
-                self._hands.clear()
-                self._newest_frame_ns = self._hand_watermark_ns = self._released_ns = None
+                self._head_timeline += 1
+                self._hands_at_head_jump_ns = self._hand_watermark_ns
+                self._hands = deque(h for h in self._hands if h.timeline == self._head_timeline)
+                self._newest_frame_ns = self._released_ns = None
             elif stamp_ns <= self._last_head_ns:
                 events.drops.append("head pose out of order or duplicate")
                 return events
@@ -143,16 +156,27 @@ class FrameAssembler:
         self._last_hand_arrival_ns = self.clock()
         if self._hand_watermark_ns is not None:
             if stamp_ns < self._hand_watermark_ns - self.period_ns:
-                self._hands.clear()  # the hand stream's timeline restarted (a bag loop)
+                self._hand_timeline += 1  # the hand stream jumped back (a bag loop)
             elif stamp_ns <= self._hand_watermark_ns:
                 events.drops.append("hand observation out of order or duplicate")
                 return self._release(events)
+        self._hand_watermark_ns = stamp_ns
+        if self._stray_timeline(stamp_ns):
+            self._hand_timeline = self._head_timeline  # not a loop: back in step
+        sample = _Hands(
+            stamp_ns, visible, np.where(visible[:, None], hands, np.nan), self._hand_timeline
+        )
+        if self._hand_timeline < self._head_timeline:
+            events.drops.append("hand observation of a timeline the head has left (bag loop)")
+            return self._release(events)
+        if self._hand_timeline > self._head_timeline:
+            self._hands.append(sample)  # looped before the head: waits for its new frames
+            self._bound_hands(events)
+            return self._release(events)
         if self._released_ns is not None and stamp_ns + self._tolerance_ns < self._released_ns:
             # Only after the hand stream was silent for max_hand_latency_s.
             events.drops.append("hand observation too late (its frame was released)")
             return self._release(events)
-        self._hand_watermark_ns = stamp_ns
-        sample = _Hands(stamp_ns, visible, np.where(visible[:, None], hands, np.nan))
         for frame in self._pending:
             if isinstance(frame, Frame) and not frame.final:
                 self._offer(frame, sample)
@@ -160,9 +184,7 @@ class FrameAssembler:
                     frame.final = True
         self._hands.append(sample)
         self._forget_old_hands(events)
-        while len(self._hands) > self.max_pending:
-            self._hands.popleft()
-            events.drops.append("burst: too many hand observations ahead of the head")
+        self._bound_hands(events)
         return self._release(events)
 
     def expire(self) -> StreamEvents:
@@ -185,15 +207,33 @@ class FrameAssembler:
         self._resampler.reset()
         self._pending.append(Reset(reason))
 
+    def _stray_timeline(self, stamp_ns: int) -> bool:
+        """Whether the two streams' timelines differ only because of a stray old message."""
+        if self._hand_timeline > self._head_timeline:  # hands jumped back, the heads not (yet)
+            return any(
+                isinstance(f, Frame) and abs(f.stamp_ns - stamp_ns) <= self._tolerance_ns
+                for f in self._pending
+            )
+        if self._hand_timeline < self._head_timeline:  # heads jumped back, the hands not (yet)
+            jump = self._hands_at_head_jump_ns
+            return jump is None or stamp_ns > jump + self.max_loop_skew_s * 1e9
+        return False
+
+    def _bound_hands(self, events: StreamEvents) -> None:
+        while len(self._hands) > self.max_pending:
+            self._hands.popleft()
+            events.drops.append("burst: too many hand observations ahead of the head")
+
     def _new_frame(self, sample: HeadSample, events: StreamEvents) -> None:
         frame = Frame(
             sample.stamp_ns, sample.position, sample.quat_xyzw,
             arrived_ns=self.clock(),
         )  # fmt: skip
-        for hand in self._hands:
-            self._offer(frame, hand)
-        watermark = self._hand_watermark_ns
-        frame.final = watermark is not None and watermark >= frame.stamp_ns
+        if self._hand_timeline == self._head_timeline:
+            for hand in self._hands:
+                self._offer(frame, hand)
+            watermark = self._hand_watermark_ns
+            frame.final = watermark is not None and watermark >= frame.stamp_ns
         self._pending.append(frame)
         self._newest_frame_ns = frame.stamp_ns
         self._forget_old_hands(events)
@@ -217,7 +257,7 @@ class FrameAssembler:
 
     def _forget_old_hands(self, events: StreamEvents) -> None:
         """Hands too old for any frame still to come (frames come in stamp order)."""
-        if self._newest_frame_ns is None:
+        if self._newest_frame_ns is None or self._hand_timeline != self._head_timeline:
             return
         oldest_useful = self._newest_frame_ns - self._tolerance_ns
         while self._hands and self._hands[0].stamp_ns < oldest_useful:

@@ -236,3 +236,51 @@ def test_frames_before_a_gap_wait_for_their_hands_then_the_reset() -> None:
         window.push(frame)  # frames never seen still push (all hands invisible)
     _, _, hand_arr, visible = window.arrays()
     assert visible.sum() == 1 and np.isfinite(hand_arr).all()
+
+
+def run_events(order: list[tuple[str, int]]) -> list:
+    """Feed ("head" | "hands", stamp) events; -> frames as (stamp, visible) and reset reasons."""
+    a = FrameAssembler(clock=FakeClock())
+    out = []
+    for kind, stamp in order:
+        if kind == "head":
+            ev = a.add_head(stamp, np.zeros(3), IDENTITY)
+        else:
+            i = stamp // PERIOD
+            ev = a.add_hands(stamp, np.array([i % 3 == 0, True]), hands(i))
+        out += [(e.stamp_ns, tuple(e.visible)) if hasattr(e, "stamp_ns") else e.reason
+                for e in ev.ordered]  # fmt: skip
+    return out
+
+
+def test_a_bag_loop_reaches_heads_and_hands_in_either_order() -> None:
+    heads = [("head", i * PERIOD) for i in range(40)]
+    hand = [("hands", i * PERIOD) for i in range(40)]
+    one_pass = [e for pair in zip(heads, hand, strict=True) for e in pair]
+    reference = run_events(one_pass + one_pass)
+    jump = reference.index("time jumped backwards (bag loop or clock reset)")
+    assert jump == 40 and len(reference) == 81
+    assert all(v == (i % 3 == 0, True) for i, (_, v) in enumerate(reference[:jump]))
+    # The second pass's hands arrive before its heads: same result.
+    assert run_events(one_pass + hand + heads) == reference
+    # The second pass's heads arrive before the first pass's last hands: those frames go out
+    # with what they have, the second pass is as before.
+    late = one_pass[:60] + heads + [e for e in one_pass[60:] if e[0] == "hands"] + hand
+    got = run_events(late)
+    assert got[got.index(reference[jump]) :] == reference[jump:]
+
+
+def test_stray_old_messages_do_not_stall_the_streams() -> None:
+    order = []
+    for i in range(200):
+        order += [("head", i * PERIOD), ("hands", i * PERIOD)]
+        if i == 30:
+            order.append(("hands", 7 * PERIOD))  # an old hand observation again
+        if i == 60:
+            order.append(("head", 5 * PERIOD))  # an old head pose again
+    frames = [e for e in run_events(order) if isinstance(e, tuple)]
+    seen = {stamp // PERIOD for stamp, v in frames if v[1]}
+    # The stray hand costs nothing; after the stray head the hands are dropped as of the old
+    # timeline until they have gone on max_loop_skew_s (2 s = 60 frames).
+    assert set(range(60)) <= seen and set(range(122, 199)) <= seen
+    assert not seen & set(range(62, 119))
