@@ -20,9 +20,12 @@ def run(order: list[tuple[str, int]]) -> list[tuple[int, float | None]]:
             events = pairing.add_head(stamp, np.array([stamp * 1e-9, 0.0, 1.6]), QUAT)
         else:
             events = pairing.add_hands(stamp, stamp)
-        out += [(item, None if head is None else float(head[0][0])) for item, head in events.decided]
-    out += [(item, None if h is None else float(h[0][0])) for item, h in pairing.flush().decided]
-    return out
+        out += [(item, _x(head)) for item, head in events.decided]
+    return out + [(item, _x(head)) for item, head in pairing.flush().decided]
+
+
+def _x(head: tuple[np.ndarray, np.ndarray] | None) -> float | None:
+    return None if head is None else float(head[0][0])
 
 
 def test_pairing_does_not_depend_on_arrival_order() -> None:
