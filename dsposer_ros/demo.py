@@ -5,7 +5,7 @@ process on loopback DDS. Afterwards the recorded bag is turned into a figure (gr
 observations and imputed hands with their uncertainty), metrics and a short summary.
 
 Any rate gives the same result: the player plays only what the graph uses, keeps at most a second
-of bag time ahead of the graph's answers (flow control on /hands/observations and /hands/imputed),
+of bag time ahead of the graph's answers (flow control on /hands/imputed),
 and at the end the nodes are stopped upstream first, each handling what it has queued before it
 exits, so every message reaches the recording.
 """
@@ -29,9 +29,9 @@ RECORDED_TOPICS = [
     "/hands/imputed",
     "/diagnostics",
 ]
-# Topics of the graph's own nodes that must be up before the bag starts; their header stamps
-# also tell the player how far the graph has got (flow control).
-GRAPH_TOPICS = ["/hands/observations", "/hands/imputed"]
+# Flow control: the header stamps here tell the player how far the graph has got. The imputed
+# windows come last in the chain, so a lead on them bounds every queue before them too.
+PROGRESS_TOPICS = ["/hands/imputed"]
 # What each hand_detection mode takes from the bag; ground truth is for the report.
 PLAYED_TOPICS = {
     "simulated_fov": ["/hmd/pose", "/ground_truth/hands"],
@@ -71,7 +71,9 @@ def run_demo(
         if mode == "video":
             detection_params.update(video_params_from_bag(source))
         detection = graph.start("hand_detection", detection_params)
-        imputation_params: dict[str, object] = {"use_sim_time": True}
+        # One onnxruntime thread: the graph's four processes share the cores, and a second
+        # spinning intra-op thread only takes them from the other nodes.
+        imputation_params: dict[str, object] = {"use_sim_time": True, "threads": 1}
         if model_dir is not None:
             imputation_params["model_dir"] = str(model_dir)
         elif mode == "video":
@@ -83,7 +85,7 @@ def run_demo(
         player = graph.start(
             "bag_player",
             {"bag": str(source), "rate": rate, "topics": played, "wait_for_subscribers_s": 20.0,
-             "flow.progress_topics": GRAPH_TOPICS},
+             "flow.progress_topics": PROGRESS_TOPICS},
         )  # fmt: skip
         limit = startup_timeout_s + (duration_s / rate if rate > 0 else duration_s) * 3
         if graph.wait(player, limit) != 0:
