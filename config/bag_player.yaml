@@ -11,6 +11,7 @@
     queue_depth: 1000
     flow:                         # flow control: never run further ahead of the graph than this
       progress_topics: []         # e.g. [/hands/observations, /hands/imputed]; empty: off
-      max_lead_s: 1.0             # bag time ahead of the graph's newest answer on each topic
+      max_lead_s: [1.0]           # bag time ahead of the graph's newest answer: one per topic
+                                  # (short for per-frame answers, > a stride for windows) or one
       pause_s: 0.25               # after a longer pause in the bag the lead counts afresh
       stall_timeout_s: 2.0        # no answer this long: play on unpaced until one comes

@@ -5,7 +5,7 @@ process on loopback DDS. Afterwards the recorded bag is turned into a figure (gr
 observations and imputed hands with their uncertainty), metrics and a short summary.
 
 Any rate gives the same result: the player plays only what the graph uses, keeps at most a second
-of bag time ahead of the graph's answers (flow control on /hands/imputed),
+of bag time ahead of the graph's answers (flow control on /hands/observations and /hands/imputed),
 and at the end the nodes are stopped upstream first, each handling what it has queued before it
 exits, so every message reaches the recording.
 """
@@ -29,9 +29,11 @@ RECORDED_TOPICS = [
     "/hands/imputed",
     "/diagnostics",
 ]
-# Flow control: the header stamps here tell the player how far the graph has got. The imputed
-# windows come last in the chain, so a lead on them bounds every queue before them too.
-PROGRESS_TOPICS = ["/hands/imputed"]
+# Flow control: the header stamps here tell the player how far the graph has got, and how far
+# ahead of each it may play (s). Observations answer every frame: a short lead keeps bursts small
+# (camera images are large; best-effort inputs lose what overflows a socket). Windows answer every
+# stride (20 frames, 0.67 s): their lead must be longer.
+PROGRESS_TOPICS = {"/hands/observations": 0.2, "/hands/imputed": 1.0}
 # What each hand_detection mode takes from the bag; ground truth is for the report.
 PLAYED_TOPICS = {
     "simulated_fov": ["/hmd/pose", "/ground_truth/hands"],
@@ -85,7 +87,8 @@ def run_demo(
         player = graph.start(
             "bag_player",
             {"bag": str(source), "rate": rate, "topics": played, "wait_for_subscribers_s": 20.0,
-             "flow.progress_topics": PROGRESS_TOPICS},
+             "flow.progress_topics": list(PROGRESS_TOPICS),
+             "flow.max_lead_s": list(PROGRESS_TOPICS.values())},
         )  # fmt: skip
         limit = startup_timeout_s + (duration_s / rate if rate > 0 else duration_s) * 3
         if graph.wait(player, limit) != 0:

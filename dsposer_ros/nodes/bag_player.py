@@ -65,10 +65,10 @@ class BagPlayer(Node):
             string_array=True,
         )  # fmt: skip
         self.max_lead_s = declare(
-            self, "flow.max_lead_s", 1.0,
+            self, "flow.max_lead_s", [1.0],
             "Flow control: play at most this much bag time ahead of the graph's answer on each "
-            "progress topic (more than the longest it goes without answering, e.g. a stride).",
-            min_value=0.01,
+            "progress topic (one value per topic, or one for all); more than the longest the "
+            "topic goes without an answer (a stride for windows), small for per-frame answers.",
         )  # fmt: skip
         self.pause_s = declare(
             self, "flow.pause_s", 0.25,
@@ -164,6 +164,16 @@ class BagPlayer(Node):
     def _subscribe_progress(self) -> None:
         """Subscribe to each progress topic once its publisher is there (its type comes from
         the graph)."""
+        leads = list(self.max_lead_s)
+        if len(leads) == 1:
+            leads *= len(self.progress_topics)
+        if len(leads) != len(self.progress_topics) or min(leads) <= 0:
+            self.get_logger().error(
+                f"flow.max_lead_s {list(self.max_lead_s)}: give one positive value, or one per "
+                f"flow.progress_topics topic; using {max(leads, default=1.0)} s for each"
+            )
+            leads = [max(max(leads, default=1.0), 0.01)] * len(self.progress_topics)
+        lead_of = dict(zip(self.progress_topics, leads, strict=True))
         deadline = time.monotonic() + max(self.wait_for_subscribers_s, 1.0)
         pending = set(self.progress_topics)
         subscriptions = []
@@ -171,7 +181,9 @@ class BagPlayer(Node):
             types = dict(self.get_topic_names_and_types())
             for topic in sorted(pending):
                 if len(types.get(topic, [])) == 1:
-                    subscriptions.append(self._subscribe_one(topic, types[topic][0]))
+                    subscriptions.append(
+                        self._subscribe_one(topic, types[topic][0], lead_of[topic])
+                    )
                     pending.discard(topic)
             if not pending or time.monotonic() > deadline:
                 break
@@ -184,16 +196,15 @@ class BagPlayer(Node):
             time.sleep(0.05)
         time.sleep(0.2)  # matching completes on the publishers' side a moment later
         if self._limiters:
-            self.get_logger().info(
-                f"flow control: at most {self.max_lead_s} s ahead of {sorted(self._limiters)}"
-            )
+            leads = {t: lim.max_lead_ns / 1e9 for t, lim in self._limiters.items()}
+            self.get_logger().info(f"flow control: at most this many s ahead of each: {leads}")
 
-    def _subscribe_one(self, topic: str, msgtype: str) -> Any:
+    def _subscribe_one(self, topic: str, msgtype: str, lead_s: float) -> Any:
         infos = self.get_publishers_info_by_topic(topic)
         best_effort = any(i.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT for i in infos)
         reliability = ReliabilityPolicy.BEST_EFFORT if best_effort else ReliabilityPolicy.RELIABLE
         qos = QoSProfile(depth=100, reliability=reliability)
-        self._limiters[topic] = LeadLimiter(int(self.max_lead_s * 1e9), int(self.pause_s * 1e9))
+        self._limiters[topic] = LeadLimiter(int(lead_s * 1e9), int(self.pause_s * 1e9))
 
         def on_answer(msg: Any, topic: str = topic) -> None:
             stamp = msg.header.stamp
