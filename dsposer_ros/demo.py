@@ -31,8 +31,8 @@ RECORDED_TOPICS = [
 ]
 # Flow control: the header stamps here tell the player how far the graph has got, and how far
 # ahead of each it may play (s). Observations answer every frame: a short lead keeps bursts small
-# (camera images are large; best-effort inputs lose what overflows a socket). Windows answer every
-# stride (20 frames, 0.67 s): their lead must be longer.
+# (camera images are large, and their queue holds 30). Windows answer every stride (20 frames,
+# 0.67 s): their lead must be longer.
 PROGRESS_TOPICS = {"/hands/observations": 0.2, "/hands/imputed": 1.0}
 # What each hand_detection mode takes from the bag; ground truth is for the report.
 PLAYED_TOPICS = {

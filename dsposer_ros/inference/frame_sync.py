@@ -63,10 +63,12 @@ class Reset:
 
 @dataclass
 class StreamEvents:
-    """What one call produced, in order: frames ready (stamp order) and resets; plus drops."""
+    """What one call produced, in order: frames ready (stamp order) and resets; plus drops
+    (inputs lost: a problem) and skips (inputs left out by design: decimation)."""
 
     ordered: list[Frame | Reset] = field(default_factory=list)
     drops: list[str] = field(default_factory=list)
+    skipped: list[str] = field(default_factory=list)
 
     @property
     def frames(self) -> list[Frame]:
@@ -132,6 +134,9 @@ class FrameAssembler:
                 self._release_all(events)
                 self._head_timeline += 1
                 self._hands_at_head_jump_ns = self._hand_watermark_ns
+                old = [h for h in self._hands if h.timeline != self._head_timeline]
+                lost = sum(not h.near_a_frame for h in old)
+                events.drops += ["hand observation pending at a jump back in time"] * lost
                 self._hands = deque(h for h in self._hands if h.timeline == self._head_timeline)
                 self._newest_frame_ns = self._released_ns = None
             elif stamp_ns <= self._last_head_ns:
@@ -141,8 +146,10 @@ class FrameAssembler:
                 gap_s = (stamp_ns - self._last_head_ns) / 1e9
                 self._restart_head(f"gap of {gap_s:.2f} s in the head stream", events)
         self._last_head_ns = stamp_ns
+        skipped_before = self._resampler.skipped
         for sample in self._resampler.add(HeadSample(stamp_ns, position, quat / norm)):
             self._new_frame(sample, events)
+        self._count_decimated(skipped_before, events)
         return self._release(events)
 
     def add_hands(self, stamp_ns: int, visible: np.ndarray, hands: np.ndarray) -> StreamEvents:
@@ -204,8 +211,14 @@ class FrameAssembler:
     # -- internals -------------------------------------------------------------------------
 
     def _restart_head(self, reason: str, events: StreamEvents) -> None:
+        skipped_before = self._resampler.skipped
         self._resampler.reset()
+        self._count_decimated(skipped_before, events)
         self._pending.append(Reset(reason))
+
+    def _count_decimated(self, skipped_before: int, events: StreamEvents) -> None:
+        skipped = self._resampler.skipped - skipped_before
+        events.skipped += ["head pose decimated to the frame rate"] * skipped
 
     def _stray_timeline(self, stamp_ns: int) -> bool:
         """Whether the two streams' timelines differ only because of a stray old message."""

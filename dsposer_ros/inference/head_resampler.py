@@ -38,11 +38,14 @@ class HeadResampler:
     _candidate: HeadSample | None = field(default=None, init=False)  # newest sample before it
     _last_stamp_ns: int | None = field(default=None, init=False)
     _last_chosen_ns: int | None = field(default=None, init=False)
+    skipped: int = field(default=0, init=False)  # samples that became no frame (decimated)
 
     def reset(self) -> None:
         """Start again (a gap or a jump back). A sample still waiting for its successor goes: it
         was more than half the source's spacing short of its grid point."""
         self._target_ns = None
+        if self._candidate is not None:
+            self.skipped += 1
         self._candidate = None
         self._last_stamp_ns = self._last_chosen_ns = None
 
@@ -53,6 +56,7 @@ class HeadResampler:
         self._last_stamp_ns = sample.stamp_ns
         if self._last_chosen_ns is not None:
             if sample.stamp_ns - self._last_chosen_ns < self.period_ns // 2:
+                self.skipped += 1
                 return chosen  # too close to the last frame to be the next one
         if self._target_ns is None:
             self._choose(sample, chosen)
@@ -62,13 +66,19 @@ class HeadResampler:
             # (the earlier one on a tie).
             if self._target_ns - self._candidate.stamp_ns <= sample.stamp_ns - self._target_ns:
                 self._choose(self._candidate, chosen)
+            else:
+                self.skipped += 1
             self._candidate = None
         if sample.stamp_ns >= self._target_ns:
             self._choose(sample, chosen)
         elif spacing is not None and 2 * (self._target_ns - sample.stamp_ns) <= spacing:
             # The next sample, if the source keeps its spacing, lands farther from the grid point.
+            if self._candidate is not None:
+                self.skipped += 1  # this one is nearer than the waiting one
             self._choose(sample, chosen)
         else:
+            if self._candidate is not None:
+                self.skipped += 1  # a newer sample before the grid point replaces it
             self._candidate = sample
         return chosen
 

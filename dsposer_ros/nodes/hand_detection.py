@@ -28,8 +28,16 @@ from rclpy.node import Node
 
 from dsposer_ros.detection.fov_gate import FovGate
 from dsposer_ros.detection.head_pairing import HeadPairing, HeadPose, PairingEvents
-from dsposer_ros.ros.conversions import pose_stamped_to_numpy, pose_to_numpy, stamp_ns
+from dsposer_ros.errors import InvalidInputError
+from dsposer_ros.ros.conversions import (
+    checked_hand,
+    checked_head_pose,
+    numpy_to_pose,
+    pose_to_numpy,
+    stamp_ns,
+)
 from dsposer_ros.ros.diagnostics import DiagnosticsReporter
+from dsposer_ros.ros.inputs import subscribe_input
 from dsposer_ros.ros.node_main import run_node
 from dsposer_ros.ros.params import declare, steady_timer
 from dsposer_ros.ros.qos import chain_qos, sensor_qos
@@ -106,25 +114,21 @@ class HandDetectionNode(Node):
         self.pairing = HeadPairing(int(self.head_tolerance_s * 1e9), max_waiting=waiting)
         reliable = chain_qos()
         self.publisher = self.create_publisher(HandObservations, self.output_topic, reliable)
-        self.create_subscription(
-            PoseStamped,
-            self.head_topic,
-            self.diagnostics.guard(self._on_head),
-            sensor_qos(),
-        )
+        self.inputs = [
+            subscribe_input(
+                self, PoseStamped, self.head_topic, self._on_head, sensor_qos(), self.diagnostics,
+                sensor=True,
+            )
+        ]  # fmt: skip
         self._last_head_arrival = time.monotonic()
         self._heads_seen = self._heads_at_last_tick = 0
         steady_timer(self, 0.25, self.diagnostics.guard(self._on_head_silence))
         if self.mode == "simulated_fov":
             topic = declare(self, "input_topic", "/ground_truth/hands", "Ground-truth hands.")
-            self.create_subscription(
-                HandObservations, topic, self.diagnostics.guard(self._on_world_hands), reliable
-            )
+            self._subscribe_world_hands(topic)
         elif self.mode == "device":
             topic = declare(self, "input_topic", "/hands/device", "Device hand tracking.")
-            self.create_subscription(
-                HandObservations, topic, self.diagnostics.guard(self._on_world_hands), reliable
-            )
+            self._subscribe_world_hands(topic)
         elif self.mode == "video":
             from dsposer_ros.nodes.video_hands import VideoHandSource
 
@@ -137,6 +141,14 @@ class HandDetectionNode(Node):
             self.exit_code = 2
         self.get_logger().info(f"mode {self.mode} -> {self.output_topic}")
 
+    def _subscribe_world_hands(self, topic: str) -> None:
+        self.inputs.append(
+            subscribe_input(
+                self, HandObservations, topic, self._on_world_hands, sensor_qos(),
+                self.diagnostics, sensor=True,
+            )
+        )  # fmt: skip
+
     def finished(self) -> bool:
         return self.exit_code == 2
 
@@ -144,10 +156,14 @@ class HandDetectionNode(Node):
         if msg.header.frame_id and msg.header.frame_id != self.world_frame:
             self.diagnostics.drop("head pose in the wrong frame", msg.header.frame_id)
             return
-        stamp, position, quat = pose_stamped_to_numpy(msg)
+        try:
+            stamp, position, quat = checked_head_pose(msg)
+        except InvalidInputError as err:
+            self.diagnostics.drop(err.reason)
+            return
         events = self.pairing.add_head(stamp, position, quat)
         if events.time_jumped:
-            self.get_logger().warning("time jumped backwards: resetting")
+            self.diagnostics.warn("time jump", "time jumped backwards: resetting")
             self.diagnostics.count("time jumps")
         self._last_head_arrival = time.monotonic()
         self._heads_seen += 1
@@ -165,10 +181,27 @@ class HandDetectionNode(Node):
         if msg.header.frame_id and msg.header.frame_id != self.world_frame:
             self.diagnostics.drop("hands in the wrong frame", msg.header.frame_id)
             return
+        self._check_hands(msg)
         if self.mode == "device" and not self.device_fov:
             self._gate_world_hands(msg, None)  # no head pose needed
             return
         self._handle(self.pairing.add_hands(stamp_ns(msg.header.stamp), msg))
+        self.diagnostics.set_value("hands waiting for a head pose", self.pairing.waiting)
+
+    def _check_hands(self, msg: HandObservations) -> None:
+        """A visible hand with an unusable pose becomes not visible (counted); a nearly unit
+        orientation is renormalised."""
+        for hand in (msg.left, msg.right):
+            if not hand.visible:
+                continue
+            try:
+                position, quat = checked_hand(hand)
+            except InvalidInputError as err:
+                self.diagnostics.drop(err.reason)
+                hand.visible = False
+                continue
+            if quat is not None:
+                hand.wrist_pose = numpy_to_pose(position, quat)
 
     def _handle(self, events: PairingEvents) -> None:
         for reason in events.drops:
@@ -192,7 +225,7 @@ class HandDetectionNode(Node):
         else:
             source = HandObservation.SOURCE_SIMULATED_FOV
         if head is not None:
-            known &= self.gate.visible(head[0], head[1], np.nan_to_num(positions))
+            known &= self.gate.visible(head[0], head[1], np.where(known[:, None], positions, 0.0))
         out = HandObservations(header=msg.header)
         out.left, out.right = (
             _observed(h, bool(v), source) for h, v in zip(hands, known, strict=True)

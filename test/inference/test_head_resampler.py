@@ -50,14 +50,18 @@ def test_frames_are_the_model_period_apart(rate_hz: int) -> None:
 def test_frame_assembler_decimates_to_the_model_rate(rate_hz: int) -> None:
     """The imputation node's path: heads at rate_hz, hands with every head pose."""
     a = FrameAssembler()
-    frames = []
+    frames, skipped = [], []
     for s in source(rate_hz, 5.0):
-        frames += a.add_head(int(s), np.zeros(3), IDENTITY).frames
+        events = a.add_head(int(s), np.zeros(3), IDENTITY)
+        frames += events.frames
+        skipped += events.skipped
         frames += a.add_hands(int(s), np.array([True, False]), np.ones((2, 3))).frames
     spacing = np.diff([f.stamp_ns for f in frames])
     assert len(frames) == pytest.approx(150, abs=1)
     assert np.abs(spacing - MODEL_PERIOD).max() <= 1e9 / rate_hz + 2
     assert all(f.visible[0] and not f.visible[1] for f in frames)
+    # Every other head pose is reported as decimated (one may still wait as a candidate).
+    assert 0 <= len(source(rate_hz, 5.0)) - len(frames) - len(skipped) <= 1
 
 
 def test_jittery_source_still_gives_the_model_period() -> None:
