@@ -93,10 +93,13 @@ def test_replay_as_fast_as_possible_gives_the_1x_result(tmp_path: Path) -> None:
         out = tmp_path / f"rate{rate:g}"
         run_demo(bag=bag, out_dir=out, rate=rate)
         metrics = json.loads((out / "metrics.json").read_text())
-        levels = {name: d["level"] for name, d in metrics.pop("diagnostics").items()}
-        assert all(level == 0 for level in levels.values()), (rate, levels)
-        results[rate] = (metrics, *replay_outputs(out / "recorded"))
-    (metrics1, obs1, win1), (metrics0, obs0, win0) = results[1.0], results[0.0]
+        # The window reset at the gap is a warning that is still showing when the bag ends.
+        diagnostics = metrics.pop("diagnostics").items()
+        status = {name: (d["level"], d["message"]) for name, d in diagnostics}
+        assert all(level < 2 for level, _ in status.values()), (rate, status)
+        results[rate] = (metrics, status, *replay_outputs(out / "recorded"))
+    (metrics1, status1, obs1, win1), (metrics0, status0, obs0, win0) = results[1.0], results[0.0]
+    assert status0 == status1
     frames = sum(1 for _ in BagReader(bag).messages(["/ground_truth/hands"]))
     assert len(obs1) == frames == 92 and obs0 == obs1  # every frame answered, identically
     # 46 frames each side of the gap: windows at frames 20 and 40 of each take.
