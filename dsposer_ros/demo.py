@@ -13,6 +13,7 @@ exits, so every message reaches the recording.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 from dsposer_ros.bags.io import BagReader
@@ -51,7 +52,9 @@ def run_demo(
     mode: str = "simulated_fov",
     model_dir: Path | None = None,
     startup_timeout_s: float = 60.0,
+    before_play: Callable[[], None] | None = None,
 ) -> str:
+    """-> the summary; `before_play` runs once the graph is up, just before the bag starts."""
     from dsposer_ros.evaluation.replay_report import write_replay_report
 
     source = Path(bag) if bag is not None else find_resource(DEFAULT_BAG)
@@ -84,6 +87,8 @@ def run_demo(
         imputation = graph.start("imputation", imputation_params)
         _wait_for_log(imputation, "active", startup_timeout_s)
         _wait_for_log(recorder, "recording /hands/imputed", startup_timeout_s)
+        if before_play is not None:
+            before_play()
         player = graph.start(
             "bag_player",
             {"bag": str(source), "rate": rate, "topics": played, "wait_for_subscribers_s": 20.0,

@@ -53,6 +53,16 @@ class OutputWatch:
         self._thread = threading.Thread(target=self._spin, daemon=True)
         self._thread.start()
 
+    def wait_until_matched(self, timeout_s: float = 30.0) -> None:
+        """Until every output topic has a publisher matched here (what comes earlier is lost)."""
+        deadline = time.monotonic() + timeout_s
+        subs = list(self._node.subscriptions)
+        while not all(s.get_publisher_count() > 0 for s in subs):
+            if time.monotonic() > deadline:
+                raise SystemExit(f"bench-replay: no publisher on {OUTPUT_TOPICS} in {timeout_s} s")
+            time.sleep(0.05)
+        time.sleep(0.3)  # matching completes on the publishers' side a moment later
+
     def _spin(self) -> None:
         while not self._stop.is_set():
             self._executor.spin_once(timeout_sec=0.05)
@@ -77,15 +87,19 @@ def bench(bag: Path, out_dir: Path, rate: float) -> dict[str, Any]:
     watch = OutputWatch()
     start = time.monotonic()
     try:
-        run_demo(bag=bag, out_dir=out_dir, rate=rate)
+        run_demo(bag=bag, out_dir=out_dir, rate=rate, before_play=watch.wait_until_matched)
         total_s = time.monotonic() - start
     finally:
         watch.close()
     observations, windows = (watch.arrivals[t] for t in OUTPUT_TOPICS)
-    if not observations:
-        raise SystemExit("bench-replay: the graph published no hand observations")
-    replay_s = max(observations + windows) - observations[0]
     metrics = json.loads((out_dir / "metrics.json").read_text())
+    if len(observations) != metrics["frames"] or len(windows) != metrics["windows_published"]:
+        raise SystemExit(
+            f"bench-replay: watched {len(observations)} observations and {len(windows)} windows, "
+            f"recorded {metrics['frames']} frames and {metrics['windows_published']} windows: "
+            "the timing would be wrong"
+        )
+    replay_s = max(observations + windows) - observations[0]
     return {
         "bag": str(bag),
         "rate": rate,
