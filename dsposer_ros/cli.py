@@ -25,6 +25,7 @@ DELEGATED = {
     "evaluate-vqvae": ("dsposer_ros.evaluation.body_reconstruction", "VQ-VAE reconstruction"),
     "bench-vqvae": ("dsposer_ros.evaluation.bench_vqvae", "time the VQ-VAE graphs"),
     "bench-detection": ("dsposer_ros.detection.bench", "time hand detection per frame"),
+    "bench-replay": ("dsposer_ros.evaluation.bench_replay", "time a max-rate replay (graph)"),
     "data-stats": ("dsposer_ros.data.stats", "visibility statistics of the motion data"),
     "make-bags": ("dsposer_ros.bags.converters.make_bundled", "rebuild the bundled bags"),
 }

@@ -3,11 +3,17 @@
 bag_player -> hand_detection (simulated field of view) -> imputation -> bag_recorder, each its own
 process on loopback DDS. Afterwards the recorded bag is turned into a figure (ground truth,
 observations and imputed hands with their uncertainty), metrics and a short summary.
+
+Any rate gives the same result: the player plays only what the graph uses, keeps at most a second
+of bag time ahead of the graph's answers (flow control on /hands/observations and /hands/imputed),
+and at the end the nodes are stopped upstream first, each handling what it has queued before it
+exits, so every message reaches the recording.
 """
 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 from dsposer_ros.bags.io import BagReader
@@ -24,8 +30,19 @@ RECORDED_TOPICS = [
     "/hands/imputed",
     "/diagnostics",
 ]
-# Topics of the graph's own nodes that must be up before the bag starts.
-GRAPH_TOPICS = ["/hands/observations", "/hands/imputed"]
+# Flow control: the header stamps here tell the player how far the graph has got, and how far
+# ahead of each it may play (s). Observations answer every frame: a short lead keeps bursts small
+# (camera images are large, and their queue holds 30). Windows answer every stride (20 frames,
+# 0.67 s): their lead must be longer.
+PROGRESS_TOPICS = {"/hands/observations": 0.2, "/hands/imputed": 1.0}
+# What each hand_detection mode takes from the bag; ground truth is for the report.
+PLAYED_TOPICS = {
+    "simulated_fov": ["/hmd/pose", "/ground_truth/hands"],
+    "device": ["/hmd/pose", "/hands/device"],
+    "video": ["/hmd/pose", "/camera/image_raw", "/camera/image_raw/compressed",
+              "/camera/camera_info"],
+}  # fmt: skip
+EVALUATION_TOPICS = ["/ground_truth/hands", "/ground_truth/body"]
 
 
 def run_demo(
@@ -35,12 +52,16 @@ def run_demo(
     mode: str = "simulated_fov",
     model_dir: Path | None = None,
     startup_timeout_s: float = 60.0,
+    before_play: Callable[[], None] | None = None,
 ) -> str:
+    """-> the summary; `before_play` runs once the graph is up, just before the bag starts."""
     from dsposer_ros.evaluation.replay_report import write_replay_report
 
     source = Path(bag) if bag is not None else find_resource(DEFAULT_BAG)
     with BagReader(source) as reader:
         duration_s = (reader.end_time_ns - reader.start_time_ns) / 1e9
+        in_bag = set(reader.topics())
+    played = [t for t in dict.fromkeys(PLAYED_TOPICS[mode] + EVALUATION_TOPICS) if t in in_bag]
     out_dir = Path(out_dir)
     recorded = out_dir / "recorded"
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -54,8 +75,10 @@ def run_demo(
         detection_params: dict[str, object] = {"mode": mode, "use_sim_time": True}
         if mode == "video":
             detection_params.update(video_params_from_bag(source))
-        graph.start("hand_detection", detection_params)
-        imputation_params: dict[str, object] = {"use_sim_time": True}
+        detection = graph.start("hand_detection", detection_params)
+        # One onnxruntime thread: the graph's four processes share the cores, and a second
+        # spinning intra-op thread only takes them from the other nodes.
+        imputation_params: dict[str, object] = {"use_sim_time": True, "threads": 1}
         if model_dir is not None:
             imputation_params["model_dir"] = str(model_dir)
         elif mode == "video":
@@ -64,14 +87,19 @@ def run_demo(
         imputation = graph.start("imputation", imputation_params)
         _wait_for_log(imputation, "active", startup_timeout_s)
         _wait_for_log(recorder, "recording /hands/imputed", startup_timeout_s)
+        if before_play is not None:
+            before_play()
         player = graph.start(
-            "bag_player", {"bag": str(source), "rate": rate, "wait_for_subscribers_s": 20.0}
-        )
+            "bag_player",
+            {"bag": str(source), "rate": rate, "topics": played, "wait_for_subscribers_s": 20.0,
+             "flow.progress_topics": list(PROGRESS_TOPICS),
+             "flow.max_lead_s": list(PROGRESS_TOPICS.values())},
+        )  # fmt: skip
         limit = startup_timeout_s + (duration_s / rate if rate > 0 else duration_s) * 3
         if graph.wait(player, limit) != 0:
             raise DsposerError(f"bag_player failed; log:\n{player.log()[-2000:]}")
-        time.sleep(1.0)  # the last window travels through imputation and into the recorder
-        graph.stop_all()
+        for proc in (detection, imputation, recorder):  # upstream first: each drains its queue
+            graph.stop(proc, timeout_s=30.0)
         for proc in graph.processes:
             if "Traceback" in proc.log():
                 raise DsposerError(f"{proc.name} crashed; log: {proc.log_path}")

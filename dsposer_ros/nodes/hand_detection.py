@@ -7,20 +7,27 @@ Modes (parameter `mode`):
   the field of view. Source DEVICE_TRACKING.
 - `video`: hands detected in the egocentric camera image and lifted to 3D (see
   dsposer_ros/nodes/video_hands.py). Source EGOCENTRIC_VIDEO.
-Every output frame carries both hands, visible or not, stamped like its input.
+Every output frame carries both hands, visible or not, stamped like its input, and outputs come
+in input order: downstream, the newest stamp on /hands/observations says how far detection got.
+
+Ground-truth and device hands are gated with the head pose nearest their stamp. They wait until
+the head stream has passed their stamp (dsposer_ros/detection/head_pairing.py), so the pairing is
+the same whatever the order and speed in which the two topics arrive; only when no head pose comes
+for `head_wait_s` (steady time) are waiting hands decided with the poses there are.
 """
 
 from __future__ import annotations
 
 import sys
-from collections import deque
+import time
 
 import numpy as np
 from dsposer_msgs.msg import HandObservation, HandObservations
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
 
-from dsposer_ros.detection.fov_gate import FovGate, HeadPoseBuffer
+from dsposer_ros.detection.fov_gate import FovGate
+from dsposer_ros.detection.head_pairing import HeadPairing, HeadPose, PairingEvents
 from dsposer_ros.errors import InvalidInputError
 from dsposer_ros.ros.conversions import (
     checked_hand,
@@ -32,7 +39,7 @@ from dsposer_ros.ros.conversions import (
 from dsposer_ros.ros.diagnostics import DiagnosticsReporter
 from dsposer_ros.ros.inputs import subscribe_input
 from dsposer_ros.ros.node_main import run_node
-from dsposer_ros.ros.params import declare
+from dsposer_ros.ros.params import declare, steady_timer
 from dsposer_ros.ros.qos import chain_qos, sensor_qos
 from dsposer_ros.signals.visibility import FovConfig, RectFov
 
@@ -77,6 +84,14 @@ class HandDetectionNode(Node):
             "Largest stamp difference between hands and head pose.",
             min_value=0.0,
         )
+        self.head_wait_s = declare(
+            self,
+            "head_wait_s",
+            1.0,
+            "Hands wait for the head stream to pass their stamp; only when no head pose has come "
+            "for this long (steady time) are they gated with the poses there are.",
+            min_value=0.0,
+        )
         self.min_confidence = declare(
             self,
             "device.min_confidence",
@@ -94,7 +109,9 @@ class HandDetectionNode(Node):
         if self.rect_h_deg > 0 and self.rect_v_deg > 0:
             rect = RectFov(self.rect_h_deg, self.rect_v_deg, pitch_down_deg=self.rect_pitch_deg)
         self.gate = FovGate(FovConfig(self.cone_deg if self.cone_deg > 0 else None, rect))
-        self.heads = HeadPoseBuffer()
+        # Images are large: fewer of them wait for their head pose.
+        waiting = 64 if self.mode == "video" else 1024
+        self.pairing = HeadPairing(int(self.head_tolerance_s * 1e9), max_waiting=waiting)
         reliable = chain_qos()
         self.publisher = self.create_publisher(HandObservations, self.output_topic, reliable)
         self.inputs = [
@@ -103,8 +120,9 @@ class HandDetectionNode(Node):
                 sensor=True,
             )
         ]  # fmt: skip
-        # Hands that arrived before the head pose of their stamp wait here (bounded).
-        self._waiting: deque[HandObservations] = deque(maxlen=64)
+        self._last_head_arrival = time.monotonic()
+        self._heads_seen = self._heads_at_last_tick = 0
+        steady_timer(self, 0.25, self.diagnostics.guard(self._on_head_silence))
         if self.mode == "simulated_fov":
             topic = declare(self, "input_topic", "/ground_truth/hands", "Ground-truth hands.")
             self._subscribe_world_hands(topic)
@@ -114,7 +132,10 @@ class HandDetectionNode(Node):
         elif self.mode == "video":
             from dsposer_ros.nodes.video_hands import VideoHandSource
 
-            self.video = VideoHandSource(self, self.heads, self._publish)
+            self.video = VideoHandSource(
+                self, lambda stamp, job: self._handle(self.pairing.add_hands(stamp, job)),
+                self._publish,
+            )  # fmt: skip
         else:
             self.diagnostics.error(f"unknown mode {self.mode!r}; expected one of {MODES}")
             self.exit_code = 2
@@ -140,33 +161,32 @@ class HandDetectionNode(Node):
         except InvalidInputError as err:
             self.diagnostics.drop(err.reason)
             return
-        newest = self.heads.newest_stamp_ns
-        if newest is not None and stamp < newest:
-            # A bag loop or clock reset: hands waiting for a head pose of the old timeline
-            # would wait for ever (the buffer of head poses clears itself).
+        events = self.pairing.add_head(stamp, position, quat)
+        if events.time_jumped:
             self.diagnostics.warn("time jump", "time jumped backwards: resetting")
             self.diagnostics.count("time jumps")
-            if self._waiting:
-                self.diagnostics.drop("hands waiting at a jump back in time", n=len(self._waiting))
-            self._waiting.clear()
-        if not self.heads.add(stamp, position, quat):
-            self.diagnostics.drop("head pose not finite")
-            return
-        while self._waiting:
-            if not self._gate_world_hands(self._waiting[0]):
-                break
-            self._waiting.popleft()
+        self._last_head_arrival = time.monotonic()
+        self._heads_seen += 1
+        self._handle(events)
+
+    def _on_head_silence(self) -> None:
+        # Only after a whole timer period without a head pose (not just this node being busy).
+        quiet = self._heads_seen == self._heads_at_last_tick
+        self._heads_at_last_tick = self._heads_seen
+        silent_s = time.monotonic() - self._last_head_arrival
+        if quiet and self.pairing.waiting and silent_s >= self.head_wait_s:
+            self._handle(self.pairing.flush())  # the head stream stopped: decide with what there is
 
     def _on_world_hands(self, msg: HandObservations) -> None:
         if msg.header.frame_id and msg.header.frame_id != self.world_frame:
             self.diagnostics.drop("hands in the wrong frame", msg.header.frame_id)
             return
         self._check_hands(msg)
-        if self._waiting or not self._gate_world_hands(msg):
-            if len(self._waiting) == self._waiting.maxlen:
-                self.diagnostics.drop("hands waited too long for a head pose")
-            self._waiting.append(msg)
-        self.diagnostics.set_value("hands waiting for a head pose", len(self._waiting))
+        if self.mode == "device" and not self.device_fov:
+            self._gate_world_hands(msg, None)  # no head pose needed
+            return
+        self._handle(self.pairing.add_hands(stamp_ns(msg.header.stamp), msg))
+        self.diagnostics.set_value("hands waiting for a head pose", self.pairing.waiting)
 
     def _check_hands(self, msg: HandObservations) -> None:
         """A visible hand with an unusable pose becomes not visible (counted); a nearly unit
@@ -183,35 +203,34 @@ class HandDetectionNode(Node):
             if quat is not None:
                 hand.wrist_pose = numpy_to_pose(position, quat)
 
-    def _gate_world_hands(self, msg: HandObservations) -> bool:
-        """Publish the gated hands; False if they must wait for a newer head pose."""
-        stamp = stamp_ns(msg.header.stamp)
-        tolerance = int(self.head_tolerance_s * 1e9)
-        head = self.heads.nearest(stamp, tolerance)
+    def _handle(self, events: PairingEvents) -> None:
+        for reason in events.drops:
+            self.diagnostics.drop(reason)
+        for msg, head in events.decided:
+            if self.mode == "video":
+                self.video.detect(msg, head)
+            elif head is None:
+                self.diagnostics.drop("no head pose near the hands' stamp")
+            else:
+                self._gate_world_hands(msg, head)
+
+    def _gate_world_hands(self, msg: HandObservations, head: HeadPose | None) -> None:
+        """Publish the hands, gated by the field of view seen from `head` (None: no gate)."""
         hands = [msg.left, msg.right]
         positions = np.array([pose_to_numpy(h.wrist_pose)[0] for h in hands])
         known = np.array([h.visible for h in hands]) & np.isfinite(positions).all(axis=1)
         if self.mode == "device":
             known &= np.array([h.confidence >= self.min_confidence for h in hands])
             source = HandObservation.SOURCE_DEVICE_TRACKING
-            gate = self.device_fov
         else:
             source = HandObservation.SOURCE_SIMULATED_FOV
-            gate = True
-        if gate:
-            if head is None:
-                newest = self.heads.newest_stamp_ns
-                if newest is None or newest < stamp + tolerance:
-                    return False  # the head pose for this stamp may still come
-                self.diagnostics.drop("no head pose near the hands' stamp")
-                return True
+        if head is not None:
             known &= self.gate.visible(head[0], head[1], np.where(known[:, None], positions, 0.0))
         out = HandObservations(header=msg.header)
         out.left, out.right = (
             _observed(h, bool(v), source) for h, v in zip(hands, known, strict=True)
         )
         self._publish(out, int(known.sum()))
-        return True
 
     def _publish(self, msg: HandObservations, n_visible: int) -> None:
         self.publisher.publish(msg)

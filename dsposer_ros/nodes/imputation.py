@@ -33,7 +33,7 @@ from dsposer_ros.ros.inputs import subscribe_input
 from dsposer_ros.ros.lifecycle import AutostartLifecycleNode
 from dsposer_ros.ros.markers import imputed_hand_markers
 from dsposer_ros.ros.node_main import run_node
-from dsposer_ros.ros.params import declare
+from dsposer_ros.ros.params import declare, steady_timer
 from dsposer_ros.ros.qos import chain_qos, sensor_qos
 
 
@@ -53,7 +53,7 @@ class ImputationNode(AutostartLifecycleNode):
             self,
             "frame_rate_hz",
             30.0,
-            "Model frame rate; faster head poses are decimated.",
+            "Model frame rate; faster head poses are resampled to it (nearest stamp).",
             min_value=1.0,
         )
         self.window = declare(
@@ -70,8 +70,9 @@ class ImputationNode(AutostartLifecycleNode):
         self.max_hand_latency_s = declare(
             self,
             "max_hand_latency_s",
-            0.2,
-            "Wait this long (head time) for a frame's hand observation before treating it unseen.",
+            1.0,
+            "Frames wait for the hand stream to reach their stamp; only while no hand observation "
+            "arrives (detection stalled) are frames that waited this long (steady time) unseen.",
             min_value=0.0,
         )
         self.max_gap_s = declare(
@@ -106,6 +107,11 @@ class ImputationNode(AutostartLifecycleNode):
             length = self.imputer.window
         self.assembler = FrameAssembler(
             self.frame_rate_hz, self.max_hand_latency_s, self.max_gap_s, max_pending=8 * length
+        )
+        # Frames otherwise wait for the hand stream; this only acts when it has stopped.
+        self._hands_at_last_tick = -1
+        self._expiry = steady_timer(
+            self, max(0.05, self.max_hand_latency_s / 4), self.diagnostics.guard(self._expire)
         )
         self.sliding = SlidingWindow(
             length, self.stride, self.imputer.hand_dimensions, min(self.min_frames, length)
@@ -170,6 +176,14 @@ class ImputationNode(AutostartLifecycleNode):
             self.diagnostics.drop(problem)
         self.diagnostics.count("hand observations")
         self._handle(self.assembler.add_hands(stamp_ns(msg.header.stamp), visible, hands))
+
+    def _expire(self) -> None:
+        # Only after a whole period without a hand observation: if this node was busy (an
+        # inference), hands queued meanwhile are handled before the next tick.
+        hands = self.diagnostics.counts["hand observations"]
+        if self.imputer is not None and hands == self._hands_at_last_tick:
+            self._handle(self.assembler.expire())
+        self._hands_at_last_tick = hands
 
     def _handle(self, events: StreamEvents) -> None:
         for reason in events.drops:
