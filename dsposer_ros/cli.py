@@ -18,7 +18,10 @@ from dsposer_ros.errors import DsposerError
 DELEGATED = {
     "train-imputer": ("dsposer_ros.training.train_imputer", "train the hand imputation ensemble"),
     "export-imputer": ("dsposer_ros.training.export_imputer", "export a checkpoint to ONNX"),
-    "evaluate-imputer": ("dsposer_ros.evaluation.imputation", "evaluate imputation on a split"),
+    "evaluate-imputer": ("dsposer_ros.evaluation.imputation",
+                         "evaluate imputation per subset and visibility regime"),
+    "train-head-regressor": ("dsposer_ros.training.head_regressor",
+                             "train the head-only hand regressor (an evaluation baseline)"),
     "bench-imputer": ("dsposer_ros.evaluation.bench_imputer", "time the imputer in onnxruntime"),
     "bench-detection": ("dsposer_ros.detection.bench", "time hand detection per frame"),
     "data-stats": ("dsposer_ros.data.stats", "visibility statistics of the motion data"),

@@ -18,7 +18,6 @@ from pathlib import Path
 
 import numpy as np
 
-from dsposer_ros.inference.hand_window import prepare_model_inputs
 from dsposer_ros.inference.imputer import HandTrajectoryImputer
 
 
@@ -51,9 +50,7 @@ def synthetic_window(imp: HandTrajectoryImputer) -> tuple[np.ndarray, np.ndarray
 
 def bench(imp: HandTrajectoryImputer, runs: int, warmup: int) -> dict[str, dict[str, float]]:
     head, hands, vis = synthetic_window(imp)
-    head_n, hands_n, _ = prepare_model_inputs(head[None], hands[None], vis[None], imp.norm,
-                                              imp.canon)
-    feed = {"head": head_n, "hands": hands_n, "visible": vis[None]}
+    feed, _ = imp.model_feed(head[None], hands[None], vis[None])
     res = {}
     for name, fn in (("onnx_session", lambda: imp.session.run(None, feed)),
                      ("impute", lambda: imp.impute(head, hands, vis))):

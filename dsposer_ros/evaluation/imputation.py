@@ -1,14 +1,15 @@
-"""Evaluate the hand imputer against interpolation baselines, with calibration and a figure.
+"""Evaluate the hand imputer: per subset and visibility regime, against baselines, calibrated.
 
-    python -m dsposer_ros.evaluation.imputation --model models/hand_imputer --split test --out DIR
+    python -m dsposer_ros.evaluation.imputation --model models/hand_imputer --out DIR \
+        --fit-scale-on val [--head-regressor models/hand_head_regressor]
 
-Reports hand position error (cm) on invisible frames for the MAE ensemble mean, linear
-interpolation between the nearest visible frames (hold at the ends), hold-last-value, and a
-head-relative mean (mean hand offset in the head's yaw frame, fitted on the validation split).
-Interpolation and hold need a visible frame of that hand in the window; where there is none they
-fall back to the head-relative mean (both groups are reported). Calibration: share of invisible
-position coordinates within +-1 and +-2 sigma for aleatoric, epistemic and total variance, raw and,
-with --fit-scale-on val, after one variance scale fitted on that split (never on the test split).
+The cells (evaluation.generalisation): subsets test-dataset-1, test-dataset-2, heldout,
+unseen_content x regimes cone90, camera, random10/35/50/70, each with the invisible-frame error
+of the model, linear interpolation, hold-last, the head-relative mean (fitted on the validation
+split) and the head-only regressor, the error next to observations, the observed-frame error and
++-1/2 sigma coverage. The variance scale is fitted on the validation split (pooled over the
+regimes), never on a test subset. The headline of earlier versions (whole test split, 90 deg
+cone: `position_error_cm`, `calibration_*`, `mae_over_linear`) is kept in the same keys.
 Writes DIR/metrics.json, DIR/metrics.md and DIR/imputation_uncertainty.png (cf. DSPoser Fig. 3).
 """
 
@@ -20,46 +21,28 @@ from pathlib import Path
 
 import numpy as np
 
+from dsposer_ros.evaluation.generalisation import (
+    REGIMES,
+    SUBSETS,
+    Baselines,
+    EvalWindows,
+    evaluate_cell,
+    fit_variance_scale,
+    regime_visibility,
+    run_imputer,
+    windows_from_features,
+)
 from dsposer_ros.evaluation.metrics import (
     gaussian_nll,
     hold_last_value,
     linear_interpolation,
     mean_error_cm,
     sigma_coverage,
-    variance_scale_for_coverage,
 )
 from dsposer_ros.inference.hand_window import HEAD_POSITION, HEAD_ROT6D
 from dsposer_ros.inference.imputer import HandTrajectoryImputer, ImputedHands
 
 POS = slice(0, 3)
-
-
-def load_split(split: str, imp: HandTrajectoryImputer, args: argparse.Namespace
-               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    if args.data == "synthetic":
-        from dsposer_ros.training.synthetic import make_windows  # numpy-only helper
-
-        w = make_windows(args.synthetic_n, imp.window, imp.hand_dimensions,
-                         seed={"val": 1}.get(split, 2))
-        return w.head, w.hands, w.visible
-    from dsposer_ros.data.windows import load_windows
-
-    w = load_windows(split, window=imp.window, stride=args.stride,
-                     hand_repr=imp.hand_representation, cache_dir=args.cache_dir)
-    head, hands, vis = np.asarray(w.head), np.asarray(w.hands), np.asarray(w.visible, bool)
-    if args.max_windows and head.shape[0] > args.max_windows:
-        sel = np.random.default_rng(0).choice(head.shape[0], args.max_windows, replace=False)
-        sel.sort()
-        head, hands, vis = head[sel], hands[sel], vis[sel]
-    return head, hands, vis
-
-
-def run_imputer(imp: HandTrajectoryImputer, head: np.ndarray, hands: np.ndarray,
-                vis: np.ndarray, batch: int = 256) -> ImputedHands:
-    parts = [imp.impute_batch(head[i:i + batch], hands[i:i + batch], vis[i:i + batch])
-             for i in range(0, head.shape[0], batch)]
-    return ImputedHands(*(np.concatenate([getattr(p, f) for p in parts]) for f in
-                          ("mean", "aleatoric", "epistemic", "observed")))
 
 
 def _head_yaw_frames(head: np.ndarray, forward_axis: int) -> np.ndarray:
@@ -150,72 +133,142 @@ def pick_figure_window(vis: np.ndarray, hand: int = 1) -> int:
     return int(ok[0]) if ok.size else int(np.argmin(np.abs(share - 0.3)))
 
 
-def evaluate(imp: HandTrajectoryImputer, args: argparse.Namespace) -> dict:
-    imp.variance_scale = 1.0  # raw variances; a fitted scale is applied explicitly below
-    fa = imp.canon.forward_axis
-    val_head, val_hands, val_vis = load_split("val", imp, args)
-    offsets = fit_head_relative_offsets(val_head, val_hands, fa)
-    scale, scale_info = 1.0, "none (raw variances)"
-    if args.fit_scale_on:
-        fit_out = run_imputer(imp, val_head, val_hands, val_vis)
-        inv = ~val_vis
-        scale = variance_scale_for_coverage(fit_out.mean[..., POS], val_hands[..., POS],
-                                            fit_out.total[..., POS], inv)
-        scale_info = f"fitted on {args.fit_scale_on} (total variance, ±2σ -> 95.4%)"
-    del val_head, val_hands, val_vis
+def load_subset(name: str, imp: HandTrajectoryImputer, args: argparse.Namespace
+                ) -> EvalWindows:
+    """Windows of a subset (a split, or test-dataset-N: the test split of dataset N)."""
+    if args.data == "synthetic":
+        from dsposer_ros.training.synthetic import make_windows  # numpy-only helper
 
-    head, hands, vis = load_split(args.split, imp, args)
-    out = run_imputer(imp, head, hands, vis)
-    truth = hands[..., POS]
-    inv = ~vis  # (N, T, 2)
-    head_rel = head_relative_baseline(head, offsets, fa)
-    lin, hold, anchored = interpolation_baselines(hands, vis, head_rel)
-    inv_anch = inv & anchored[:, None, :]
-    methods = {"mae_ensemble": out.mean[..., POS], "linear_interpolation": lin,
-               "hold_last_value": hold, "head_relative_mean": head_rel}
-    errors = {}
-    for group, where in (("invisible_all", inv), ("invisible_anchored", inv_anch),
-                         ("visible", vis)):
-        errors[group] = {k: mean_error_cm(v, truth, where) for k, v in methods.items()}
-    cal_raw = calibration(out, truth, inv, 1.0)
-    cal_scaled = calibration(out, truth, inv, scale) if args.fit_scale_on else None
-    ratio = {g: errors[g]["mae_ensemble"] / errors[g]["linear_interpolation"]
-             for g in ("invisible_all", "invisible_anchored")}
-    metrics = {
-        "split": args.split, "windows": int(head.shape[0]), "model": str(args.model),
-        "hand_representation": imp.hand_representation, "ensemble_size": imp.ensemble_size,
+        seed = {"val": 1}.get(name, 2 + sum(map(ord, name)) % 100)
+        w = make_windows(args.synthetic_n, imp.window, imp.hand_dimensions, seed=seed)
+        return windows_from_features(w.head, w.hands)
+    from dsposer_ros.data.windows import load_windows
+
+    split, _, dataset = name.partition("-")
+    w = load_windows(split, window=imp.window, stride=args.stride,
+                     hand_repr=imp.hand_representation, cache_dir=args.cache_dir)
+    out = EvalWindows(np.asarray(w.head, np.float64), np.asarray(w.hands, np.float64),
+                      np.asarray(w.head_pose, np.float64))
+    if dataset:
+        out = out.select(np.char.startswith(np.asarray(w.take).astype(str), dataset + "_"))
+    if args.max_windows and len(out) > args.max_windows:
+        sel = np.sort(np.random.default_rng(0).choice(len(out), args.max_windows, replace=False))
+        out = out.select(sel)
+    return out
+
+
+def legacy_headline(imp: HandTrajectoryImputer, base: Baselines, w: EvalWindows, scale: float
+                    ) -> tuple[dict, ImputedHands, np.ndarray]:
+    """The earlier versions' headline: whole split, 90 deg cone, same keys."""
+    vis = regime_visibility("cone90", w)
+    out = run_imputer(imp, w.head, w.hands, vis)
+    truth = w.hands[..., POS]
+    inv = ~vis
+    preds = base.predict(w, vis)
+    methods = {"mae_ensemble": out.mean[..., POS], **{k: preds[k] for k in (
+        "linear_interpolation", "hold_last_value", "head_relative_mean")}}
+    inv_anch = inv & vis.any(1)[:, None, :]
+    errors = {g: {k: mean_error_cm(v, truth, where) for k, v in methods.items()}
+              for g, where in (("invisible_all", inv), ("invisible_anchored", inv_anch),
+                               ("visible", vis))}
+    head = {
+        "windows": len(w),
         "frames": {"invisible": int(inv.sum()), "invisible_anchored": int(inv_anch.sum()),
                    "visible": int(vis.sum()), "visible_share": float(vis.mean())},
-        "position_error_cm": errors, "mae_over_linear": ratio,
-        "calibration_raw": cal_raw, "variance_scale": scale, "variance_scale_source": scale_info,
-        "calibration_scaled": cal_scaled,
-        "head_relative_offsets_m": offsets.tolist(),
+        "position_error_cm": errors,
+        "mae_over_linear": {g: errors[g]["mae_ensemble"] / errors[g]["linear_interpolation"]
+                            for g in ("invisible_all", "invisible_anchored")},
+        "calibration_raw": calibration(out, truth, inv, 1.0),
+        "calibration_scaled": calibration(out, truth, inv, scale),
+    }
+    return head, out, vis
+
+
+def evaluate(imp: HandTrajectoryImputer, args: argparse.Namespace) -> dict:
+    imp.variance_scale = 1.0  # raw variances; a fitted scale is applied explicitly below
+    head_only = None
+    if args.head_regressor and (args.head_regressor / "head_regressor.onnx").exists():
+        from dsposer_ros.inference.head_regressor import HeadOnlyRegressor
+
+        head_only = HeadOnlyRegressor.from_directory(args.head_regressor)
+    val = load_subset("val", imp, args)
+    base = Baselines.fit(val, imp.canon.forward_axis, head_only)
+    scale, scale_info = 1.0, "none (raw variances)"
+    if args.fit_scale_on:
+        scale = fit_variance_scale(imp, val, tuple(args.regimes))
+        scale_info = (f"fitted on {args.fit_scale_on} (total variance, ±2σ -> 95.4%, pooled "
+                      f"over {', '.join(args.regimes)})")
+    del val
+    cells = []
+    for name in args.subsets:
+        w = load_subset(name, imp, args)
+        for regime in args.regimes:
+            cell = evaluate_cell(imp, base, w, regime_visibility(regime, w), scale)
+            cells.append({"subset": name, "regime": regime, **cell})
+            print(f"{name:16s} {regime:9s} model {cell['invisible_cm']['model']:6.2f} cm, "
+                  f"linear {cell['invisible_cm']['linear_interpolation']:6.2f}, "
+                  f"±2σ {100 * cell['coverage_2sigma']:.1f}%", flush=True)
+    w = load_subset(args.split, imp, args)
+    headline, out, vis = legacy_headline(imp, base, w, scale)
+    metrics = {
+        "split": args.split, "model": str(args.model),
+        "hand_representation": imp.hand_representation, "ensemble_size": imp.ensemble_size,
+        **headline, "variance_scale": scale, "variance_scale_source": scale_info,
+        "head_relative_offsets_m": base.head_relative_offsets.tolist(),
+        "head_only_regressor": str(args.head_regressor) if head_only else None,
+        "cells": cells,
     }
     args.out.mkdir(parents=True, exist_ok=True)
     n_fig = pick_figure_window(vis)
-    plot_window(args.out / "imputation_uncertainty.png", out, truth, vis, n_fig)
+    plot_window(args.out / "imputation_uncertainty.png", out, w.hands[..., POS], vis, n_fig)
     metrics["figure_window"] = n_fig
     return metrics
 
 
+def _f(x: float, pct: bool = False) -> str:
+    return "-" if x != x else f"{100 * x:.1f}%" if pct else f"{x:.2f}"
+
+
+def cells_markdown(cells: list[dict]) -> list[str]:
+    lines = ["| subset | regime | visible | model | linear | hold | head-rel. | head-only | "
+             "model / best | near obs.: model / linear | observed p50 / p99 / max | ±1σ | ±2σ |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for c in cells:
+        e, n, o = c["invisible_cm"], c["near_observation_cm"], c["observed_cm"]
+        lines.append(
+            f"| {c['subset']} | {c['regime']} | {_f(c['visible_share'], True)} | "
+            f"**{_f(e['model'])}** | {_f(e['linear_interpolation'])} | "
+            f"{_f(e['hold_last_value'])} | {_f(e['head_relative_mean'])} | "
+            f"{_f(e.get('head_only_regressor', float('nan')))} | "
+            f"{_f(c['model_over_best_baseline'])} | {_f(n['model'])} / "
+            f"{_f(n['linear_interpolation'])} | {_f(o['median'])} / {_f(o['p99'])} / "
+            f"{_f(o['max'])} | {_f(c['coverage_1sigma'], True)} | "
+            f"{_f(c['coverage_2sigma'], True)} |")
+    return lines
+
+
 def to_markdown(m: dict) -> str:
     e = m["position_error_cm"]
-    lines = [f"# Hand imputation, split `{m['split']}` ({m['windows']} windows, "
-             f"{m['ensemble_size']} members, {m['hand_representation']})", "",
-             f"Hand frames visible: {100 * m['frames']['visible_share']:.1f}%. "
-             f"Invisible frames: {m['frames']['invisible']} (with a visible frame of that hand "
-             f"in the window: {m['frames']['invisible_anchored']}).", "",
-             "| position error (cm) | " + " | ".join(e) + " |",
-             "|---|" + "---|" * len(e)]
+    lines = [f"# Hand imputation ({m['ensemble_size']} members, {m['hand_representation']})", "",
+             "Hand position error (cm) on frames the hand was not seen, per subset and "
+             "visibility regime. `head-only`: a learned regressor of the hands from the head "
+             "window alone; `model / best`: the model's error over the best baseline's; `near "
+             "obs.`: invisible frames at most 3 frames from an observation; `observed`: error "
+             "of the published mean on observed frames; ±kσ: coverage of the total variance "
+             "(scaled) on invisible position coordinates.", "", *cells_markdown(m["cells"]), "",
+             f"## Whole `{m['split']}` split, 90° cone (the earlier headline)", "",
+             f"{m['windows']} windows; hand frames visible: "
+             f"{100 * m['frames']['visible_share']:.1f}%. Invisible frames: "
+             f"{m['frames']['invisible']} (with a visible frame of that hand in the window: "
+             f"{m['frames']['invisible_anchored']}).", "",
+             "| position error (cm) | " + " | ".join(e) + " |", "|---|" + "---|" * len(e)]
     for k in e["invisible_all"]:
         lines.append(f"| {k} | " + " | ".join(f"{e[g][k]:.2f}" for g in e) + " |")
     r = m["mae_over_linear"]
-    lines += ["", f"MAE / linear interpolation: {r['invisible_all']:.3f} (all invisible), "
+    lines += ["", f"Model / linear interpolation: {r['invisible_all']:.3f} (all invisible), "
               f"{r['invisible_anchored']:.3f} (anchored invisible).", "",
               "| calibration (invisible position coords) | ±1σ | ±2σ | NLL |", "|---|---|---|---|"]
     for label, cal in (("raw", m["calibration_raw"]), ("scaled", m["calibration_scaled"])):
-        if cal is None:
-            continue
         for u in ("aleatoric", "epistemic", "total"):
             lines.append(f"| {u} ({label}) | {100 * cal[f'{u}_within_1sigma']:.1f}% | "
                          f"{100 * cal[f'{u}_within_2sigma']:.1f}% | {cal[f'{u}_nll']:.3f} |")
@@ -227,15 +280,19 @@ def to_markdown(m: dict) -> str:
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description="Evaluate the hand imputer (errors, calibration).")
     p.add_argument("--model", type=Path, default=Path("models/hand_imputer"))
-    p.add_argument("--split", default="test")
+    p.add_argument("--split", default="test", help="split of the whole-split headline")
+    p.add_argument("--subsets", nargs="+", default=list(SUBSETS))
+    p.add_argument("--regimes", nargs="+", default=list(REGIMES), choices=REGIMES)
+    p.add_argument("--head-regressor", type=Path, default=Path("models/hand_head_regressor"),
+                   help="the head-only baseline's folder (skipped where it is missing)")
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--data", choices=["bandai", "synthetic"], default="bandai")
     p.add_argument("--synthetic-n", type=int, default=256)
     p.add_argument("--stride", type=int, default=20)
     p.add_argument("--cache-dir", type=Path, default=None)
-    p.add_argument("--max-windows", type=int, default=0, help="subsample (0 = all)")
+    p.add_argument("--max-windows", type=int, default=0, help="subsample each subset (0 = all)")
     p.add_argument("--fit-scale-on", choices=["val"], default=None,
-                   help="fit one variance scale on this split (never the test split)")
+                   help="fit one variance scale on this split (never a test subset)")
     p.add_argument("--write-scale", action="store_true",
                    help="store the fitted scale as variance_scale in the model's JSON")
     args = p.parse_args(argv)

@@ -19,9 +19,11 @@ from pathlib import Path
 import numpy as np
 
 from dsposer_ros.errors import ModelError
+from dsposer_ros.inference.hand_prior import GAP_FEATURES, prior_inputs
 from dsposer_ros.inference.hand_window import (
     HAND_DIMENSION_NAMES,
     HEAD_DIM,
+    CanonicalFrame,
     CanonicalisationConfig,
     Normalisation,
     hand_dim,
@@ -32,7 +34,9 @@ from dsposer_ros.inference.hand_window import (
 
 ONNX_NAME = "hand_imputer.onnx"
 JSON_NAME = "hand_imputer.json"
-SUPPORTED_FORMAT = 1
+FORMAT_MAE = 1  # the paper's MAE: head, hands, visible
+FORMAT_RESIDUAL = 2  # residual around a training-free prior: + prior, gap (inference.hand_prior)
+SUPPORTED_FORMATS = (FORMAT_MAE, FORMAT_RESIDUAL)
 
 
 class InputError(ModelError, ValueError):
@@ -75,9 +79,19 @@ class HandTrajectoryImputer:
             self.variance_scale = float(meta.get("variance_scale", 1.0))
         except (KeyError, TypeError, ValueError) as err:
             raise ModelError(f"{onnx_path.parent / JSON_NAME}: bad metadata ({err})") from err
-        if meta.get("format_version") != SUPPORTED_FORMAT:
-            raise ModelError(f"{onnx_path.parent}: format_version {meta.get('format_version')!r}"
-                             f", this code reads {SUPPORTED_FORMAT}")
+        self.format_version = meta.get("format_version")
+        if self.format_version not in SUPPORTED_FORMATS:
+            raise ModelError(f"{onnx_path.parent}: format_version {self.format_version!r}"
+                             f", this code reads {SUPPORTED_FORMATS}")
+        self.prior_offsets = None
+        if self.format_version == FORMAT_RESIDUAL:
+            try:
+                self.prior_offsets = np.asarray(meta["prior_offsets"], np.float64)
+            except (KeyError, TypeError, ValueError) as err:
+                raise ModelError(f"{onnx_path.parent}: bad prior_offsets ({err})") from err
+            if self.prior_offsets.shape != (2, self.hand_dimensions):
+                raise ModelError(f"{onnx_path.parent}: prior_offsets must be (2, "
+                                 f"{self.hand_dimensions}), got {self.prior_offsets.shape}")
         if hand_dim(self.hand_representation) != self.hand_dimensions:
             raise ModelError(f"{onnx_path.parent}: {self.hand_representation} needs "
                              f"{hand_dim(self.hand_representation)} dims, metadata says "
@@ -98,16 +112,22 @@ class HandTrajectoryImputer:
         outputs = {o.name: o.shape for o in self.session.get_outputs()}
         want_in = {"head": [self.window, HEAD_DIM], "hands": [self.window, 2, self.hand_dimensions],
                    "visible": [self.window, 2]}
+        if self.prior_offsets is not None:
+            want_in["prior"] = [self.window, 2, self.hand_dimensions]
+            want_in["gap"] = [self.window, 2, GAP_FEATURES]
         for name, tail in want_in.items():
             if name not in inputs or list(inputs[name][1:]) != tail:
                 raise ModelError(f"{onnx_path}: input {name} is {inputs.get(name)}, metadata "
                                  f"implies [batch, {', '.join(map(str, tail))}]")
         # Output shapes are symbolic in the graph: run one dummy window to check them.
         t, d = self.window, self.hand_dimensions
+        feed = {"head": np.zeros((1, t, HEAD_DIM), np.float32),
+                "hands": np.zeros((1, t, 2, d), np.float32), "visible": np.ones((1, t, 2), bool)}
+        if self.prior_offsets is not None:
+            feed.update(prior=np.zeros((1, t, 2, d), np.float32),
+                        gap=np.zeros((1, t, 2, GAP_FEATURES), np.float32))
         try:
-            outs = self.session.run(None, {"head": np.zeros((1, t, HEAD_DIM), np.float32),
-                                           "hands": np.zeros((1, t, 2, d), np.float32),
-                                           "visible": np.ones((1, t, 2), bool)})
+            outs = self.session.run(None, feed)
         except Exception as err:
             raise ModelError(f"{onnx_path}: dummy inference failed ({err})") from err
         want = (self.ensemble_size, 1, t, 2, d)
@@ -161,9 +181,18 @@ class HandTrajectoryImputer:
         if t == 0 or t > self.window:
             raise InputError(f"window must have 1..{self.window} frames, got {t}")
 
-    def _run(self, head_n: np.ndarray, hands_n: np.ndarray, visible: np.ndarray
-             ) -> tuple[np.ndarray, np.ndarray]:
-        mean, var = self.session.run(None, {"head": head_n, "hands": hands_n, "visible": visible})
+    def model_feed(self, head: np.ndarray, hands: np.ndarray, visible: np.ndarray
+                   ) -> tuple[dict[str, np.ndarray], CanonicalFrame]:
+        """World-frame windows (B, T_w, ...) -> the graph's inputs and the canonical frame."""
+        head_n, hands_n, frame = prepare_model_inputs(head, hands, visible, self.norm, self.canon)
+        feed = {"head": head_n, "hands": hands_n, "visible": visible}
+        if self.prior_offsets is not None:
+            feed["prior"], feed["gap"] = prior_inputs(head, hands, visible, self.prior_offsets,
+                                                      self.norm, frame, self.canon.forward_axis)
+        return feed, frame
+
+    def _run(self, feed: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+        mean, var = self.session.run(None, feed)
         return mean.astype(np.float64), var.astype(np.float64)
 
     def impute_batch(self, head: np.ndarray | None, hands: np.ndarray, visible: np.ndarray,
@@ -183,8 +212,8 @@ class HandTrajectoryImputer:
             vis_in = np.stack([p[2] for p in padded])
         else:
             vis_in = visible
-        head_n, hands_n, frame = prepare_model_inputs(head, hands, vis_in, self.norm, self.canon)
-        member_mean, member_var = self._run(head_n, hands_n, vis_in)
+        feed, frame = self.model_feed(head, hands, vis_in)
+        member_mean, member_var = self._run(feed)
         mean, ale, epi = restore_outputs(member_mean, member_var, self.norm, frame)
         # one calibration factor (fitted on validation data, see evaluation.imputation) scales
         # both variance types, hence also their sum

@@ -38,6 +38,13 @@ class ImputerConfig:
     mlp_ratio: int = 4
     var_floor: float = 1e-4  # floor of predicted variance (normalised units)
     seed: int = 0  # base seed of member initialisation
+    # Residual formulation (training.residual_imputer, format 2): one token per frame, the mean
+    # is a training-free prior + a learned residual, and observed frames publish the observation
+    # with variance obs_var (per dimension, normalised units). False = the paper's MAE above.
+    residual: bool = False
+    gap_dim: int = 3
+    head_context: int = 0  # hidden width of an MLP over the whole head window (0 = none)
+    obs_var: tuple[float, ...] = ()
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -214,7 +221,8 @@ class HandImputer(nn.Module):
         x_right = self.embed_right(hands[:, :, :, 1]) + self.part_enc[:, None, 2:3]
         return torch.cat([x_head + pe, x_left + pe, x_right + pe], dim=2)
 
-    def forward(self, head: Tensor, hands: Tensor, visible: Tensor, use_attention_mask: bool = True
+    def forward(self, head: Tensor, hands: Tensor, visible: Tensor, prior: Tensor | None = None,
+                gap: Tensor | None = None, use_attention_mask: bool = True
                 ) -> tuple[Tensor, Tensor]:
         """Member means and variances for both hands.
 
@@ -222,6 +230,7 @@ class HandImputer(nn.Module):
         or (M, B, T, 2) bool. A leading M lets each member see its own batch in training.
         Returns mean, var: (M, B, T, 2, D) in normalised canonical units.
         use_attention_mask=False exists only so tests can show the mask is what blocks leakage.
+        prior and gap are ignored (they are the residual imputer's inputs).
         """
         m = self.cfg.n_members
         if head.dim() == 3:

@@ -71,3 +71,25 @@ def make_windows(n: int, window: int = 40, hand_dim: int = 9, seed: int = 0,
     visible = cosang >= np.cos(np.deg2rad(fov_deg / 2))
     return SyntheticWindows(head=head.astype(np.float32), hands=hands.astype(np.float32),
                             visible=visible)
+
+
+@dataclass
+class SyntheticTake:
+    """A take-like record for training.augment.TakeSampler (head_pose, 9-D hands)."""
+
+    head_pose: np.ndarray  # (F, 7) position + quaternion xyzw
+    hands: np.ndarray  # (F, 2, 9)
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.head_pose.shape[0])
+
+
+def make_takes(n: int, length: int = 120, seed: int = 0) -> list[SyntheticTake]:
+    """n synthetic takes of `length` frames (one long synthetic window each)."""
+    from dsposer_ros.geometry import matrix_to_quat, rot6d_to_matrix
+
+    w = make_windows(n, length, 9, seed=seed)
+    quat = matrix_to_quat(rot6d_to_matrix(w.head[..., 0:6].astype(np.float64)))
+    pose = np.concatenate([w.head[..., 12:15], quat], -1)
+    return [SyntheticTake(pose[i], w.hands[i]) for i in range(n)]

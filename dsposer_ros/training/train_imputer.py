@@ -1,12 +1,14 @@
-"""Train the uncertainty-aware MAE hand imputer ensemble.
+"""Train the hand imputer ensemble (residual formulation by default; the paper's MAE on request).
 
     python -m dsposer_ros.training.train_imputer --out out/imputer --steps 3000
 
-Windows come from dsposer_ros.data.windows.load_windows (Bandai-Namco), or --data synthetic for
-smoke runs. Masking = the data's field-of-view visibility, plus optional random extra spans
-(--extra-mask-prob). Writes DIR/ckpt.pt (self-describing: model config, training arguments,
-normalisation, canonicalisation, step, optimiser state) and DIR/log.jsonl; re-running with the same
---out resumes from DIR/ckpt.pt.
+Training windows are cut from whole train-split takes and augmented (training.augment: speed,
+mirroring, body size, heading / position, rig offsets); visibility is drawn per (window, hand)
+from a mixture of regimes (signals.visibility_regimes) or is the paper's 90 deg cone
+(--regimes cone90). --formulation mae --regimes cone90 --no-augment is the paper's setting.
+--data synthetic for smoke runs. Writes DIR/ckpt.pt (self-describing: model config, training
+arguments, normalisation, canonicalisation, prior, step, optimiser state) and DIR/log.jsonl;
+re-running with the same --out resumes from DIR/ckpt.pt.
 """
 
 from __future__ import annotations
@@ -15,72 +17,70 @@ import argparse
 import json
 import math
 import time
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
+from torch import nn
 from tqdm import tqdm
 
 from dsposer_ros.inference.hand_window import (
     CanonicalisationConfig,
     Normalisation,
-    canonical_frame,
-    canonicalise_hands,
-    canonicalise_head,
-    compute_normalisation,
     hand_dim,
-    prepare_model_inputs,
+)
+from dsposer_ros.training.augment import AugmentConfig, TakeSampler
+from dsposer_ros.training.imputer_data import (
+    Batch,
+    Preparation,
+    TrainBatches,
+    fit_preparation,
+    val_visibility,
 )
 from dsposer_ros.training.imputer_model import (
-    HandImputer,
     ImputerConfig,
     beta_nll_loss,
     decompose_uncertainty,
 )
+from dsposer_ros.training.residual_imputer import build_imputer
 
 CKPT_NAME = "ckpt.pt"
+NORM_SAMPLE = 8192  # augmented windows the normalisation and the prior are fitted on
 
 
-@dataclass
-class Split:
-    """Prepared tensors of one split: model inputs plus canonical normalised targets."""
-
-    head: torch.Tensor  # (N, T, 18) normalised canonical
-    hands: torch.Tensor  # (N, T, 2, D) normalised canonical, ground truth for every frame
-    visible: torch.Tensor  # (N, T, 2) bool
-
-
-def load_raw(split: str, args: argparse.Namespace) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """World-frame (head, hands, visible) arrays of one split."""
+def load_takes(split: str, args: argparse.Namespace) -> list:
     if args.data == "synthetic":
+        from dsposer_ros.training.synthetic import make_takes
+
+        n = {"train": args.synthetic_n}.get(split, max(16, args.synthetic_n // 8))
+        return make_takes(n, 3 * args.window, seed={"train": 0, "val": 1}.get(split, 2))
+    from dsposer_ros.data.windows import load_takes as load
+
+    return load(split, hand_repr="position_rot6d", cache_dir=args.cache_dir)
+
+
+def val_windows(args: argparse.Namespace) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Fixed val windows: head (N, T, 18), hands (N, T, 2, D), head_pose (N, T, 7)."""
+    d = hand_dim(args.hand_repr)
+    if args.data == "synthetic":
+        from dsposer_ros.geometry import matrix_to_quat, rot6d_to_matrix
         from dsposer_ros.training.synthetic import make_windows
 
-        n = {"train": args.synthetic_n, "val": max(64, args.synthetic_n // 8)}.get(split, 256)
-        seed = {"train": 0, "val": 1}.get(split, 2)
-        w = make_windows(n, args.window, hand_dim(args.hand_repr), seed=seed)
-        return w.head, w.hands, w.visible
+        w = make_windows(max(64, args.synthetic_n // 8), args.window, 9, seed=1)
+        quat = matrix_to_quat(rot6d_to_matrix(w.head[..., 0:6].astype(np.float64)))
+        return w.head, w.hands[..., :d], np.concatenate([w.head[..., 12:15], quat], -1)
     from dsposer_ros.data.windows import load_windows
 
-    w = load_windows(split, window=args.window, stride=args.stride, hand_repr=args.hand_repr,
+    w = load_windows("val", window=args.window, stride=args.stride, hand_repr=args.hand_repr,
                      cache_dir=args.cache_dir)
-    return np.asarray(w.head), np.asarray(w.hands), np.asarray(w.visible, dtype=bool)
+    return np.asarray(w.head), np.asarray(w.hands), np.asarray(w.head_pose)
 
 
-def prepare_split(raw: tuple[np.ndarray, np.ndarray, np.ndarray], norm: Normalisation,
-                  canon: CanonicalisationConfig) -> Split:
-    head, hands, visible = raw
-    all_visible = np.ones_like(visible)
-    head_n, hands_n, _ = prepare_model_inputs(head, hands, all_visible, norm, canon)
-    return Split(torch.from_numpy(head_n), torch.from_numpy(hands_n),
-                 torch.from_numpy(visible.copy()))
-
-
-def fit_normalisation(raw: tuple[np.ndarray, np.ndarray, np.ndarray],
-                      canon: CanonicalisationConfig) -> Normalisation:
-    head, hands, _ = raw
-    frame = canonical_frame(head, canon.forward_axis, canon.subtract_z)
-    return compute_normalisation(canonicalise_head(head, frame), canonicalise_hands(hands, frame))
+def observation_variance(norm: Normalisation, args: argparse.Namespace) -> list[float]:
+    """Variance published on observed frames, per dimension in normalised units."""
+    d = len(norm.hand_std)
+    std_m = np.array([args.obs_std_pos] * 3 + [args.obs_std_rot] * (d - 3))
+    return [float(v) for v in (std_m / norm.hand_std) ** 2]
 
 
 def extra_mask(visible: torch.Tensor, prob: float, gen: torch.Generator) -> torch.Tensor:
@@ -120,15 +120,16 @@ def reveal_spans(visible: torch.Tensor, prob: float, gen: torch.Generator) -> to
 
 
 @torch.no_grad()
-def evaluate(model: HandImputer, data: Split, norm: Normalisation, batch: int = 256
+def evaluate(model: nn.Module, data: Batch, norm: Normalisation, batch: int = 256
              ) -> dict[str, float]:
     """Ensemble metrics on invisible frames: position error (cm), NLL, +-2 sigma coverage."""
     model.eval()
     std = torch.tensor(norm.hand_std[:3], dtype=torch.float32)
     err_sum, n_inv, cover2, nll_sum, vis_err, n_vis = 0.0, 0, 0.0, 0.0, 0.0, 0
-    for i in range(0, data.head.shape[0], batch):
-        h, g, v = data.head[i:i + batch], data.hands[i:i + batch], data.visible[i:i + batch]
-        mu_m, var_m = model(h, g, v)
+    for i in range(0, len(data), batch):
+        x = data[i:i + batch]
+        g, v = x.hands, x.visible
+        mu_m, var_m = model(x.head, torch.where(v[..., None], g, 0.0), v, x.prior, x.gap)
         mu, ale, epi = decompose_uncertainty(mu_m, var_m)
         inv = ~v  # (B, T, 2)
         d = (mu[..., :3] - g[..., :3]) * std  # metres, canonical axes (rotation keeps norms)
@@ -141,9 +142,9 @@ def evaluate(model: HandImputer, data: Split, norm: Normalisation, batch: int = 
         nll_sum += float((0.5 * torch.log(tot) + 0.5 * d**2 / tot).sum(-1)[inv].sum())
     model.train()
     n = max(n_inv, 1)
-    return {"val_invisible_pos_err_cm": 100 * err_sum / n, "val_cover2_total": cover2 / (3 * n),
-            "val_nll_pos": nll_sum / n, "val_invisible_frames": n_inv,
-            "val_visible_pos_err_cm": 100 * vis_err / max(n_vis, 1)}
+    return {"invisible_pos_err_cm": 100 * err_sum / n, "cover2_total": cover2 / (3 * n),
+            "nll_pos": nll_sum / n, "invisible_frames": n_inv,
+            "visible_pos_err_cm": 100 * vis_err / max(n_vis, 1)}
 
 
 def lr_at(step: int, args: argparse.Namespace, elapsed_s: float = 0.0) -> float:
@@ -162,34 +163,76 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--data", choices=["bandai", "synthetic"], default="bandai")
-    p.add_argument("--synthetic-n", type=int, default=2048)
+    p.add_argument("--synthetic-n", type=int, default=64, help="synthetic takes")
     p.add_argument("--cache-dir", type=Path, default=None)
     p.add_argument("--hand-repr", choices=["position_rot6d", "position"], default="position_rot6d")
     p.add_argument("--window", type=int, default=40)
-    p.add_argument("--stride", type=int, default=20)
+    p.add_argument("--stride", type=int, default=20, help="stride of the fixed val windows")
+    p.add_argument("--formulation", choices=["residual", "mae"], default="residual")
+    p.add_argument("--regimes", choices=["mixed", "cone90"], default="mixed")
+    p.add_argument("--no-augment", action="store_true")
+    p.add_argument("--subtract-z", action="store_true",
+                   help="canonical frame also relative to the head's height (rig-free height)")
+    p.add_argument("--head-context", type=int, default=128,
+                   help="hidden width of the head-window MLP added to every token (0 = none)")
+    p.add_argument("--obs-std-pos", type=float, default=0.005,
+                   help="std (m) published on observed frames (residual formulation)")
+    p.add_argument("--obs-std-rot", type=float, default=0.01)
     p.add_argument("--members", type=int, default=4)
     p.add_argument("--d-model", type=int, default=64)
     p.add_argument("--n-heads", type=int, default=4)
-    p.add_argument("--enc-layers", type=int, default=3)
-    p.add_argument("--dec-layers", type=int, default=2)
+    p.add_argument("--enc-layers", type=int, default=2)
+    p.add_argument("--dec-layers", type=int, default=1)
     p.add_argument("--steps", type=int, default=3000)
     p.add_argument("--batch", type=int, default=32, help="windows per member per step")
     p.add_argument("--lr", type=float, default=1e-3)
     p.add_argument("--warmup", type=int, default=100)
     p.add_argument("--weight-decay", type=float, default=0.01)
     p.add_argument("--beta", type=float, default=0.5, help="beta of the beta-NLL (paper: 0.5)")
-    p.add_argument("--loss-on", choices=["invisible", "all"], default="all",
-                   help="hand frames that enter the loss")
-    p.add_argument("--extra-mask-prob", type=float, default=0.0,
-                   help="probability of hiding one extra random span per window and hand")
     p.add_argument("--reveal-prob", type=float, default=0.0,
-                   help="probability of revealing one extra ground-truth span per window and hand")
+                   help="MAE only: probability of revealing one ground-truth span per hand")
     p.add_argument("--eval-every", type=int, default=250)
     p.add_argument("--max-minutes", type=float, default=None,
                    help="stop (and save) after this much training time; also the LR horizon")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=2)
     return p
+
+
+SHAPING_ARGS = ("data", "hand_repr", "window", "stride", "synthetic_n", "seed", "formulation",
+                "regimes", "no_augment", "subtract_z")
+
+
+def setup(args: argparse.Namespace, ckpt: dict | None
+          ) -> tuple[ImputerConfig, Preparation, TrainBatches, dict[str, Batch]]:
+    d = hand_dim(args.hand_repr)
+    t0 = time.time()
+    takes = load_takes("train", args)
+    aug = AugmentConfig.none() if args.no_augment else AugmentConfig()
+    sampler = TakeSampler(takes, args.window, aug, seed=args.seed)
+    del takes
+    train = TrainBatches(sampler, d, args.regimes, seed=args.seed + 7)
+    if ckpt is not None:
+        cfg = ImputerConfig(**ckpt["model_config"])
+        prep = Preparation(Normalisation.from_dict(ckpt["normalisation"]),
+                           CanonicalisationConfig(**ckpt["canonicalisation"]),
+                           np.asarray(ckpt["prior_offsets"]))
+    else:
+        head, hands, _ = train.world(NORM_SAMPLE)
+        prep = fit_preparation(head, hands, CanonicalisationConfig(subtract_z=args.subtract_z))
+        residual = args.formulation == "residual"
+        cfg = ImputerConfig(window=args.window, hand_dim=d, n_members=args.members,
+                            d_model=args.d_model, n_heads=args.n_heads,
+                            n_enc_layers=args.enc_layers, d_dec=args.d_model,
+                            n_dec_layers=args.dec_layers, seed=args.seed, residual=residual,
+                            head_context=args.head_context,
+                            obs_var=tuple(observation_variance(prep.norm, args)) if residual
+                            else ())
+    vh, vg, vpose = val_windows(args)
+    val = {r: prep.batch(vh, vg, val_visibility(vpose, vg, r)) for r in ("cone90", "mixed")}
+    print(f"train {len(sampler.lengths)} takes ({int(sampler.lengths.sum())} frames), val "
+          f"{len(vh)} windows, loaded in {time.time() - t0:.0f}s")
+    return cfg, prep, train, val
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -199,32 +242,11 @@ def main(argv: list[str] | None = None) -> None:
     ckpt_path = args.out / CKPT_NAME
     ckpt = torch.load(ckpt_path, weights_only=False) if ckpt_path.exists() else None
     if ckpt is not None:  # the checkpoint decides everything that shapes the model and data
-        saved = ckpt["train_args"]
-        for k in ("data", "hand_repr", "window", "stride", "synthetic_n", "seed"):
-            setattr(args, k, saved[k])
-        cfg = ImputerConfig(**ckpt["model_config"])
-        canon = CanonicalisationConfig(**ckpt["canonicalisation"])
-        norm = Normalisation.from_dict(ckpt["normalisation"])
-    else:
-        cfg = ImputerConfig(window=args.window, hand_dim=hand_dim(args.hand_repr),
-                            n_members=args.members, d_model=args.d_model, n_heads=args.n_heads,
-                            n_enc_layers=args.enc_layers, d_dec=args.d_model,
-                            n_dec_layers=args.dec_layers, seed=args.seed)
-        canon = CanonicalisationConfig()
-        norm = None
+        for k in SHAPING_ARGS:
+            setattr(args, k, ckpt["train_args"][k])
     torch.manual_seed(args.seed)
-    t0 = time.time()
-    raw_train = load_raw("train", args)
-    if norm is None:
-        norm = fit_normalisation(raw_train, canon)
-    train = prepare_split(raw_train, norm, canon)
-    val = prepare_split(load_raw("val", args), norm, canon)
-    del raw_train
-    print(f"train {train.head.shape[0]} windows, val {val.head.shape[0]}, "
-          f"visible hand frames {float(train.visible.float().mean()):.3f}, "
-          f"loaded in {time.time() - t0:.0f}s")
-
-    model = HandImputer(cfg)
+    cfg, prep, train, val = setup(args, ckpt)
+    model = build_imputer(cfg)
     opt = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=args.weight_decay)
     step, elapsed_s = 0, 0.0
     gen = torch.Generator().manual_seed(args.seed + 1)
@@ -233,32 +255,38 @@ def main(argv: list[str] | None = None) -> None:
         opt.load_state_dict(ckpt["optimizer"])
         step, elapsed_s = ckpt["step"], ckpt.get("elapsed_s", 0.0)
         gen.set_state(ckpt["generator"])
+        train.rng = np.random.default_rng(args.seed + 7 + step)
+        train.sampler.rng = np.random.default_rng(args.seed + step)
         print(f"resumed at step {step}")
-    print(f"model: {model.num_params() / 1e6:.2f} M parameters ({cfg.n_members} members)")
+    print(f"model: {model.num_params() / 1e6:.2f} M parameters ({cfg.n_members} members, "
+          f"{args.formulation}, regimes {args.regimes})")
 
     def save() -> None:
         torch.save({"model": model.state_dict(), "optimizer": opt.state_dict(), "step": step,
                     "elapsed_s": elapsed_s + time.time() - t_start,
                     "model_config": cfg.to_dict(), "train_args": {
                         k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},
-                    "normalisation": norm.to_dict(), "canonicalisation": canon.to_dict(),
+                    "normalisation": prep.norm.to_dict(), "canonicalisation": prep.canon.to_dict(),
+                    "prior_offsets": prep.prior_offsets.tolist(),
                     "hand_repr": args.hand_repr, "generator": gen.get_state()},
                    ckpt_path.with_suffix(".tmp"))
         ckpt_path.with_suffix(".tmp").replace(ckpt_path)
 
     log = (args.out / "log.jsonl").open("a")
-    n_train, m = train.head.shape[0], cfg.n_members
+    m = cfg.n_members
     t_start = time.time()
     bar = tqdm(total=args.steps, initial=step, desc="train", mininterval=5.0)
     model.train()
     while step < args.steps:
-        idx = torch.randint(0, n_train, (m, args.batch), generator=gen)  # own batch per member
-        head, hands, vis = train.head[idx], train.hands[idx], train.visible[idx]
-        vis_in = extra_mask(reveal_spans(vis, args.reveal_prob, gen),
-                            args.extra_mask_prob, gen)
-        mean, var = model(head, hands, vis_in)  # (M, B, T, 2, D)
-        weight = (~vis_in if args.loss_on == "invisible" else torch.ones_like(vis_in))
-        loss = beta_nll_loss(mean, var, hands, weight[..., None].float(), beta=args.beta)
+        x = prep.batch(*train.world(m * args.batch)).view(m, args.batch)  # own batch per member
+        vis_in = x.visible
+        if not cfg.residual:
+            vis_in = reveal_spans(vis_in, args.reveal_prob, gen)
+        hands_in = torch.where(vis_in[..., None], x.hands, 0.0)
+        mean, var = model(x.head, hands_in, vis_in, x.prior, x.gap)  # (M, B, T, 2, D)
+        # residual: observed frames publish the observation, only the others can be learnt
+        weight = ~vis_in if cfg.residual else torch.ones_like(vis_in)
+        loss = beta_nll_loss(mean, var, x.hands, weight[..., None].float(), beta=args.beta)
         for g in opt.param_groups:
             g["lr"] = lr_at(step, args, elapsed_s + time.time() - t_start)
         opt.zero_grad(set_to_none=True)
@@ -271,9 +299,11 @@ def main(argv: list[str] | None = None) -> None:
         timed_out = (args.max_minutes is not None
                      and elapsed_s + time.time() - t_start > 60 * args.max_minutes)
         if step % args.eval_every == 0 or step == args.steps or timed_out:
-            metrics = evaluate(model, val, norm)
             rec = {"step": step, "loss": loss.item(), "lr": opt.param_groups[0]["lr"],
-                   "elapsed_s": round(elapsed_s + time.time() - t_start, 1), **metrics}
+                   "elapsed_s": round(elapsed_s + time.time() - t_start, 1)}
+            for regime, data in val.items():
+                rec.update({f"val_{regime}_{k}": v
+                            for k, v in evaluate(model, data, prep.norm).items()})
             log.write(json.dumps(rec) + "\n")
             log.flush()
             tqdm.write(json.dumps(rec))

@@ -196,3 +196,23 @@ def test_variance_scale_scales_both_variances(tiny_model_dir: Path, tmp_path: Pa
     np.testing.assert_allclose(out.mean, ref.mean)
     np.testing.assert_allclose(out.aleatoric, 2.5 * ref.aleatoric, rtol=1e-12)
     np.testing.assert_allclose(out.epistemic, 2.5 * ref.epistemic, rtol=1e-12)
+
+
+def test_published_mean_is_the_observation_on_observed_frames(tiny_model_dir: Path,
+                                                              windows: Windows) -> None:
+    imp = HandTrajectoryImputer.from_directory(tiny_model_dir)
+    assert imp.format_version == 2
+    head, hands, vis = windows
+    out = imp.impute_batch(head, hands, vis)
+    np.testing.assert_allclose(out.mean[vis], hands[vis], atol=1e-5)
+    assert (out.epistemic[vis] < 1e-10).all()  # every member publishes the observation
+    np.testing.assert_allclose(out.aleatoric[vis][:, 2], 1e-3 * imp.norm.hand_std[2] ** 2,
+                               rtol=1e-4)  # z: no rotation mixes it
+
+
+def test_reads_the_paper_mae_format_too(tiny_mae_model_dir: Path, windows: Windows) -> None:
+    imp = HandTrajectoryImputer.from_directory(tiny_mae_model_dir)
+    assert imp.format_version == 1 and imp.prior_offsets is None
+    head, hands, vis = windows
+    out = imp.impute_batch(head, hands, vis)
+    assert np.isfinite(out.mean).all()
