@@ -6,17 +6,24 @@ feature and, per hand, [observation (zero when unseen), prior, gap to the neares
 a transformer over the T frame tokens (plus an MLP over the whole head window, added to every
 token) predicts per hand and dimension a residual and a variance:
 
-    mean = prior + residual          on frames where the hand was not seen
+    mean = prior + g(d) residual     on frames where the hand was not seen, d = frames to the
+                                      nearest observation (T where there is none),
+                                      g(d) = 1 - exp(-d / tau), tau learnt per member
     mean = observation, var = obs_var on frames where it was seen (the published mean follows
                                       what the headset saw; obs_var is the observation's noise)
 
 So next to observations the model starts from interpolation, far from them from the head, and it
-never drifts off an observation. One token per frame (not per part, as the MAE) makes attention
-9x and the MLPs 3x cheaper, which buys training steps on a CPU.
+never drifts off an observation. The gate g makes "next to an observation, interpolation" the
+default the network has to argue against (without it, a model trained for a CPU budget applied
+head-driven corrections of ~6 cm even one frame from an observation, worse than interpolating).
+One token per frame (not per part, as the MAE) makes attention 9x and the MLPs 3x cheaper, which
+buys training steps on a CPU.
 All tensors carry the member dimension M first: (M, B, T, C).
 """
 
 from __future__ import annotations
+
+import math
 
 import torch
 from torch import Tensor, nn
@@ -30,6 +37,8 @@ from dsposer_ros.training.imputer_model import (
     ImputerConfig,
     sinusoidal_encoding,
 )
+
+GATE_TAU_FRAMES = 3.0  # initial decay length of the residual gate
 
 
 class ResidualHandImputer(nn.Module):
@@ -55,6 +64,7 @@ class ResidualHandImputer(nn.Module):
         self.register_buffer("pe", sinusoidal_encoding(cfg.window, d), persistent=False)
         obs_var = torch.tensor(list(cfg.obs_var) or [1e-4] * hd, dtype=torch.float32)
         self.register_buffer("obs_var", obs_var, persistent=False)
+        self.log_tau = nn.Parameter(torch.full((m,), math.log(GATE_TAU_FRAMES)))
         self._init_members(cfg.seed)
 
     def _init_members(self, seed: int) -> None:
@@ -107,6 +117,9 @@ class ResidualHandImputer(nn.Module):
             x = blk(x, None)
         x = self.norm(x)
         resid = self.head_mean(x).reshape(mm, b, t, 2, d)
+        nearest = t * torch.minimum(gap[..., 1], gap[..., 2])  # (M, B, T, 2) frames
+        tau = self.log_tau.exp().view(-1, *([1] * (nearest.dim() - 1)))
+        resid = resid * (1 - torch.exp(-nearest / tau))[..., None]
         var = (F.softplus(self.head_var(x)) + self.cfg.var_floor).reshape(mm, b, t, 2, d)
         mean = torch.where(vis, hands, prior + resid)
         var = torch.where(vis, self.obs_var.expand_as(var), var)

@@ -251,8 +251,11 @@ def main(argv: list[str] | None = None) -> None:
     step, elapsed_s = 0, 0.0
     gen = torch.Generator().manual_seed(args.seed + 1)
     if ckpt is not None:
-        model.load_state_dict(ckpt["model"])
-        opt.load_state_dict(ckpt["optimizer"])
+        missing, _ = model.load_state_dict(ckpt["model"], strict=False)
+        if missing:  # a checkpoint of an earlier model version: new parameters start fresh
+            print(f"new parameters {missing}: optimiser state starts afresh")
+        else:
+            opt.load_state_dict(ckpt["optimizer"])
         step, elapsed_s = ckpt["step"], ckpt.get("elapsed_s", 0.0)
         gen.set_state(ckpt["generator"])
         train.rng = np.random.default_rng(args.seed + 7 + step)

@@ -96,3 +96,21 @@ def test_torch_and_onnx_agree(tmp_path: Path, hand_dim: int) -> None:
         mt, vt = model(x.head, x.hands, x.visible, x.prior, x.gap)
     np.testing.assert_allclose(mo, mt.numpy(), atol=1e-4)
     np.testing.assert_allclose(vo, vt.numpy(), atol=1e-4)
+
+
+def test_gate_keeps_interpolation_next_to_observations() -> None:
+    """With a very long gate, anchored hands publish the prior (interpolation); a hand never
+    seen in the window gets the full residual."""
+    model, x = tiny(), batch()
+    with torch.no_grad():
+        for p in model.parameters():
+            p.add_(0.1 * torch.randn_like(p))
+        model.log_tau.fill_(20.0)
+    mean, _ = model(x.head, x.hands, x.visible, x.prior, x.gap)
+    anchored = x.visible.any(1, keepdim=True) & ~x.visible  # (B, T, 2)
+    sel = anchored[None, ..., None].expand_as(mean)
+    torch.testing.assert_close(mean[sel], x.prior[None].expand_as(mean)[sel])
+    never = ~x.visible.any(1, keepdim=True).expand_as(x.visible)
+    if never.any():
+        sel = never[None, ..., None].expand_as(mean)
+        assert not torch.allclose(mean[sel], x.prior[None].expand_as(mean)[sel])
