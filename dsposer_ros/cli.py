@@ -18,7 +18,10 @@ from dsposer_ros.errors import DsposerError
 DELEGATED = {
     "train-imputer": ("dsposer_ros.training.train_imputer", "train the hand imputation ensemble"),
     "export-imputer": ("dsposer_ros.training.export_imputer", "export a checkpoint to ONNX"),
-    "evaluate-imputer": ("dsposer_ros.evaluation.imputation", "evaluate imputation on a split"),
+    "evaluate-imputer": ("dsposer_ros.evaluation.imputation",
+                         "evaluate imputation per subset and visibility regime"),
+    "train-head-regressor": ("dsposer_ros.training.head_regressor",
+                             "train the head-only hand regressor (an evaluation baseline)"),
     "bench-imputer": ("dsposer_ros.evaluation.bench_imputer", "time the imputer in onnxruntime"),
     "train-vqvae": ("dsposer_ros.training.train_vqvae", "train the body VQ-VAE (torchrun for DDP)"),
     "export-vqvae": ("dsposer_ros.training.export_vqvae", "export the body VQ-VAE to ONNX"),
