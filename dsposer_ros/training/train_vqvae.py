@@ -93,15 +93,33 @@ def evaluate(model: BodyVQVAE, data: TakeFrames, batch: int = 512) -> dict[str, 
     }
 
 
-def lr_at(step: int, args: argparse.Namespace, elapsed_s: float) -> float:
+def lr_at(
+    step: int, args: argparse.Namespace, elapsed_s: float, origin: tuple[int, float] = (0, 0.0)
+) -> float:
     """Linear warm-up, then cosine to 5% of --lr; progress is the larger of the step fraction
-    and, with --max-minutes, the time fraction, so a time-capped run still anneals."""
+    and, with --max-minutes, the time fraction, so a time-capped run still anneals. Steps and
+    time count from origin (step, elapsed seconds): where the schedule began (see
+    --resume-schedule)."""
+    step, elapsed_s = step - origin[0], elapsed_s - origin[1]
     if step < args.warmup:
         return args.lr * (step + 1) / args.warmup
-    p = (step - args.warmup) / max(1, args.steps - args.warmup)
+    p = (step - args.warmup) / max(1, args.steps - origin[0] - args.warmup)
     if args.max_minutes:
         p = max(p, elapsed_s / (60 * args.max_minutes))
     return args.lr * (0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * min(1.0, p))))
+
+
+def schedule_origin(ckpt: dict | None, mode: str, step: int, elapsed_s: float) -> tuple[int, float]:
+    """Where the LR schedule (and the --max-minutes cap) counts from. "continue" keeps the
+    checkpoint's origin (the first run's start), so a resume goes on where the curve was;
+    "restart" begins a new warm-up and cosine at the resumed step, over this run's --steps
+    (still the total step count) and --max-minutes (this run's training time)."""
+    if mode == "restart":
+        return step, elapsed_s
+    if ckpt is None:
+        return 0, 0.0
+    origin = ckpt.get("schedule_origin", (0, 0.0))
+    return int(origin[0]), float(origin[1])
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -134,6 +152,13 @@ def build_parser() -> argparse.ArgumentParser:
         type=float,
         default=None,
         help="stop (and save) after this much training time; also the LR horizon",
+    )
+    p.add_argument(
+        "--resume-schedule",
+        choices=["continue", "restart"],
+        default="continue",
+        help="on resume: continue the checkpoint's LR schedule, or restart warm-up and cosine "
+        "at the resumed step, with --max-minutes counting this run's time",
     )
     p.add_argument("--seed", type=int, default=0)
     # One thread: on 2 shared cores a second intra-op thread spins more than it computes.
@@ -203,6 +228,7 @@ def train(args: argparse.Namespace, ctx: DistContext) -> list[dict]:
         code_gen.set_state(ckpt["code_generator"])
         if ctx.is_main:
             print(f"resumed at step {step}")
+    origin = schedule_origin(ckpt, args.resume_schedule, step, elapsed_s)
     net = wrap_model(model, ctx)
     t_start = time.time()
 
@@ -225,6 +251,7 @@ def train(args: argparse.Namespace, ctx: DistContext) -> list[dict]:
                     k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()
                 },
                 "world_size": ctx.world_size,
+                "schedule_origin": origin,
                 "batch_generator": batch_gen.get_state(),
                 "code_generator": code_gen.get_state(),
             },
@@ -251,14 +278,14 @@ def train(args: argparse.Namespace, ctx: DistContext) -> list[dict]:
         loss = terms["total"] + weights.commitment * commit
         elapsed = now()
         for group in opt.param_groups:
-            group["lr"] = lr_at(step, args, elapsed)
+            group["lr"] = lr_at(step, args, elapsed, origin)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
         opt.step()
         step += 1
         bar.update(1)
-        timed_out = args.max_minutes is not None and elapsed > 60 * args.max_minutes
+        timed_out = args.max_minutes is not None and elapsed - origin[1] > 60 * args.max_minutes
         if step % args.eval_every == 0 or step == args.steps or timed_out:
             rec_ = {
                 "step": step,

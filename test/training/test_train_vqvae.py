@@ -86,3 +86,26 @@ def test_export_parity_and_onnx_codec(tmp_path: Path) -> None:
     assert pos.shape == joints.shape and rot.shape == (3, 40, 22, 3, 3)
     with torch.no_grad():
         assert np.array_equal(codes, model.encode(torch.from_numpy(body)).numpy())
+
+
+def _cosine(peak: float, progress: float) -> float:
+    return peak * (0.05 + 0.95 * 0.5 * (1 + np.cos(np.pi * progress)))
+
+
+def test_resume_schedule_restart_warms_up_again_from_the_resumed_step(tmp_path: Path) -> None:
+    run, plain = tmp_path / "run", tmp_path / "plain"
+    for out in (run, plain):
+        main(["--out", str(out), "--steps", "4", "--lr", "1e-3", *TINY])
+    main(["--out", str(run), "--steps", "8", "--lr", "4e-4", "--resume-schedule", "restart", *TINY])
+    main(["--out", str(plain), "--steps", "8", "--lr", "4e-4", *TINY])
+    assert torch.load(run / "ckpt.pt", weights_only=False)["schedule_origin"][0] == 4
+    restarted = {r["step"]: r["lr"] for r in _log(run)}
+    continued = {r["step"]: r["lr"] for r in _log(plain)}
+    # step 6 is the 2nd update of the new schedule (warm-up 2): the new peak; step 8 half-way
+    assert np.isclose(restarted[6], 4e-4) and np.isclose(restarted[8], _cosine(4e-4, 0.5))
+    # the default keeps the first run's origin: step 6 is half-way through steps 2..8
+    assert np.isclose(continued[6], _cosine(4e-4, 0.5))
+    # a later plain resume keeps the restarted schedule's origin
+    main(["--out", str(run), "--steps", "10", "--lr", "4e-4", *TINY])
+    assert torch.load(run / "ckpt.pt", weights_only=False)["schedule_origin"][0] == 4
+    assert np.isclose(_log(run)[-1]["lr"], _cosine(4e-4, 0.75))
