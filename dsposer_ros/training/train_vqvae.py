@@ -7,7 +7,9 @@
 every step's batch (dsposer_ros/training/distributed.py), so W processes follow the same loss
 curve as one. Writes DIR/ckpt.pt (self-describing: model config, loss weights, training
 arguments, normalisation inside the model's buffers, step, optimiser and generator states) and
-DIR/log.jsonl; re-running with the same --out resumes from DIR/ckpt.pt.
+DIR/log.jsonl; re-running with the same --out resumes from DIR/ckpt.pt, on the checkpoint's LR
+schedule, or with --resume-schedule restart on a new warm-up and cosine over this run's
+--max-minutes (to continue a finished run: e.g. --lr 1e-3 --warmup 100 --max-minutes 30).
 """
 
 from __future__ import annotations
