@@ -147,12 +147,17 @@ def evaluate(model: nn.Module, data: Batch, norm: Normalisation, batch: int = 25
             "visible_pos_err_cm": 100 * vis_err / max(n_vis, 1)}
 
 
-def lr_at(step: int, args: argparse.Namespace, elapsed_s: float = 0.0) -> float:
+def lr_at(step: int, args: argparse.Namespace, elapsed_s: float = 0.0,
+          origin: tuple[int, float] = (0, 0.0)) -> float:
     """Linear warm-up, then cosine to 5% of --lr; progress is the larger of the step fraction
-    and, with --max-minutes, the time fraction, so a time-capped run still anneals."""
+    and, with --max-minutes, the time fraction, so a time-capped run still anneals.
+
+    origin (step, elapsed_s) is where the schedule starts: (0, 0) unless --restart-schedule
+    resumed a checkpoint, whose step and training time it then is."""
+    step, elapsed_s = step - origin[0], elapsed_s - origin[1]
     if step < args.warmup:
         return args.lr * (step + 1) / args.warmup
-    p = (step - args.warmup) / max(1, args.steps - args.warmup)
+    p = (step - args.warmup) / max(1, args.steps - origin[0] - args.warmup)
     if args.max_minutes:
         p = max(p, elapsed_s / (60 * args.max_minutes))
     p = min(1.0, p)
@@ -194,6 +199,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--eval-every", type=int, default=250)
     p.add_argument("--max-minutes", type=float, default=None,
                    help="stop (and save) after this much training time; also the LR horizon")
+    p.add_argument("--restart-schedule", action="store_true",
+                   help="on resume, start the LR schedule (warm-up, cosine) afresh at the "
+                   "checkpoint's step; --max-minutes is then this run's training time")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=2)
     return p
@@ -261,6 +269,7 @@ def main(argv: list[str] | None = None) -> None:
         train.rng = np.random.default_rng(args.seed + 7 + step)
         train.sampler.rng = np.random.default_rng(args.seed + step)
         print(f"resumed at step {step}")
+    origin = (step, elapsed_s) if args.restart_schedule else (0, 0.0)
     print(f"model: {model.num_params() / 1e6:.2f} M parameters ({cfg.n_members} members, "
           f"{args.formulation}, regimes {args.regimes})")
 
@@ -291,7 +300,7 @@ def main(argv: list[str] | None = None) -> None:
         weight = ~vis_in if cfg.residual else torch.ones_like(vis_in)
         loss = beta_nll_loss(mean, var, x.hands, weight[..., None].float(), beta=args.beta)
         for g in opt.param_groups:
-            g["lr"] = lr_at(step, args, elapsed_s + time.time() - t_start)
+            g["lr"] = lr_at(step, args, elapsed_s + time.time() - t_start, origin)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
@@ -300,7 +309,7 @@ def main(argv: list[str] | None = None) -> None:
         bar.update(1)
         bar.set_postfix(loss=f"{loss.item():.3f}", refresh=False)
         timed_out = (args.max_minutes is not None
-                     and elapsed_s + time.time() - t_start > 60 * args.max_minutes)
+                     and elapsed_s - origin[1] + time.time() - t_start > 60 * args.max_minutes)
         if step % args.eval_every == 0 or step == args.steps or timed_out:
             rec = {"step": step, "loss": loss.item(), "lr": opt.param_groups[0]["lr"],
                    "elapsed_s": round(elapsed_s + time.time() - t_start, 1)}

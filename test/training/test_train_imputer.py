@@ -3,11 +3,18 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import torch
 
-from dsposer_ros.training.train_imputer import extra_mask, main, reveal_spans
+from dsposer_ros.training.train_imputer import (
+    build_parser,
+    extra_mask,
+    lr_at,
+    main,
+    reveal_spans,
+)
 
 TINY = ["--data", "synthetic", "--synthetic-n", "64", "--members", "2", "--d-model", "16",
         "--n-heads", "2", "--enc-layers", "1", "--dec-layers", "1", "--batch", "4",
@@ -28,6 +35,28 @@ def test_train_then_resume(tmp_path: Path) -> None:
     assert not torch.equal(ckpt["model"]["head_mean.weight"], w0)
     steps = [json.loads(line)["step"] for line in (out / "log.jsonl").read_text().splitlines()]
     assert steps == [2, 3, 4, 5]
+
+
+def test_lr_schedule_restarts_at_its_origin() -> None:
+    args = build_parser().parse_args(["--out", "x", "--steps", "100000", "--lr", "5e-4",
+                                      "--warmup", "100", "--max-minutes", "28"])
+    origin = (3916, 2100.0)
+    assert math.isclose(lr_at(3916, args, 2100.0, origin), 5e-4 / 100)  # warm-up afresh
+    assert math.isclose(lr_at(4016, args, 2100.0, origin), 5e-4)  # top of a fresh cosine
+    assert math.isclose(lr_at(5000, args, 2100.0 + 14 * 60, origin), 5e-4 * (0.05 + 0.95 / 2))
+    assert math.isclose(lr_at(9000, args, 2100.0 + 28 * 60, origin), 5e-4 * 0.05)
+    # without an origin the same step and time are past the 28 min horizon: the floor
+    assert math.isclose(lr_at(3916, args, 2100.0), 5e-4 * 0.05)
+
+
+def test_resume_with_restart_schedule_warms_up_again(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    main(["--out", str(out), "--steps", "3", "--warmup", "10", *TINY])
+    main(["--out", str(out), "--steps", "5", "--warmup", "10", "--restart-schedule", *TINY])
+    log = [json.loads(line) for line in (out / "log.jsonl").read_text().splitlines()]
+    lr = {r["step"]: r["lr"] for r in log}
+    assert math.isclose(lr[2], 1e-3 * 2 / 10)  # lr of the step that ended there (step 1)
+    assert math.isclose(lr[4], 1e-3 * 1 / 10)  # step 3 is the first of the new warm-up
 
 
 def test_extra_mask_only_hides() -> None:
