@@ -41,6 +41,35 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_up(args: argparse.Namespace) -> int:
+    from dsposer_ros.graph import GraphOptions, parse_remap, plan
+    from dsposer_ros.up import run
+
+    overrides: dict[str, dict[str, object]] = {}
+    if args.bag is not None and args.mode == "video":
+        from dsposer_ros.demo import video_params_from_bag
+
+        overrides["hand_detection"] = video_params_from_bag(args.bag)
+    options = GraphOptions(
+        bag=str(args.bag or ""), rate=args.rate, mode=args.mode or "",
+        record=str(args.record or ""), params_file=str(args.params_file or ""),
+        namespace=args.namespace, remaps=tuple(parse_remap(r) for r in args.remap),
+        overrides=overrides,
+    )  # fmt: skip
+    return run(plan(options), args.log_dir, one_process=args.one_process)
+
+
+def _cmd_monitor(args: argparse.Namespace) -> int:
+    from dsposer_ros.ros.monitor_node import run_monitor
+
+    return run_monitor(
+        duration_s=0.0 if args.duration is None else args.duration,
+        once=args.once,
+        period_s=args.period,
+        window_s=args.window,
+    )
+
+
 def _cmd_info(args: argparse.Namespace) -> int:
     from dsposer_ros.bags.io import BagReader
 
@@ -117,6 +146,29 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--mode", default="simulated_fov", help="hand_detection mode")
     demo.add_argument("--model", type=Path, default=None, help="imputation model folder")
     demo.set_defaults(func=_cmd_demo)
+
+    up = sub.add_parser("up", help="start the live graph (processes, or one process)")
+    up.add_argument("--bag", type=Path, default=None, help="replay this bag (default: live)")
+    up.add_argument("--rate", type=float, default=1.0, help="replay speed (<= 0: max)")
+    up.add_argument("--mode", default=None, choices=["simulated_fov", "device", "video"],
+                    help="hand_detection mode (default: its config file's)")  # fmt: skip
+    up.add_argument("--params-file", type=Path, default=None,
+                    help="parameter file for every node, after config/<node>.yaml")  # fmt: skip
+    up.add_argument("--namespace", default="", help="namespace of the nodes")
+    up.add_argument("--remap", action="append", default=[], metavar="FROM:=TO",
+                    help="topic remap for every node (repeatable)")  # fmt: skip
+    up.add_argument("--one-process", action="store_true",
+                    help="every node in this process (multi-threaded executor)")  # fmt: skip
+    up.add_argument("--record", type=Path, default=None, help="record the chain into this bag")
+    up.add_argument("--log-dir", type=Path, default=Path("out/up/logs"), help="node logs")
+    up.set_defaults(func=_cmd_up)
+
+    monitor = sub.add_parser("monitor", help="topic rates, latency, drops, node states (live)")
+    monitor.add_argument("--once", action="store_true", help="print one report and exit")
+    monitor.add_argument("--duration", type=float, default=None, help="run this long (s), exit")
+    monitor.add_argument("--period", type=float, default=1.0, help="refresh every (s)")
+    monitor.add_argument("--window", type=float, default=5.0, help="rates/latency over (s)")
+    monitor.set_defaults(func=_cmd_monitor)
 
     info = sub.add_parser("info", help="topics, types and counts of a bag")
     info.add_argument("bag", type=Path)

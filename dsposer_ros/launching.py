@@ -7,15 +7,17 @@ to a log file, and is stopped with SIGINT (then SIGTERM, then SIGKILL) so bags a
 
 from __future__ import annotations
 
+import ctypes
 import os
 import shutil
 import signal
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 from dsposer_ros.dds import apply_dds_environment
 from dsposer_ros.errors import DsposerError
@@ -50,11 +52,32 @@ def default_params_file(program: str) -> Path | None:
         return None
 
 
+def _die_with_parent() -> None:
+    """In the child before exec: SIGTERM when the parent dies (Linux), so a killed `dsposer up`
+    leaves no node behind although its nodes run in their own session."""
+    try:
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except OSError:
+        pass
+
+
+def _echo_lines(stream: IO[bytes], log_path: Path, prefix: str, lock: threading.Lock) -> None:
+    """Copy a child's output to its log file and, each line prefixed, to our stdout."""
+    with log_path.open("wb") as log:
+        for line in iter(stream.readline, b""):
+            log.write(line)
+            log.flush()
+            with lock:
+                sys.stdout.write(f"{prefix}{line.decode(errors='replace')}")
+                sys.stdout.flush()
+
+
 @dataclass
 class NodeProcess:
     name: str
     popen: subprocess.Popen[bytes]
     log_path: Path
+    echo_thread: threading.Thread | None = None
 
     def log(self) -> str:
         return self.log_path.read_text(errors="replace") if self.log_path.exists() else ""
@@ -73,6 +96,7 @@ class ProcessGraph:
     processes: list[NodeProcess] = field(default_factory=list)
 
     def __post_init__(self) -> None:
+        self._echo_lock = threading.Lock()
         self.log_dir.mkdir(parents=True, exist_ok=True)
         self.env = dict(os.environ)
         apply_dds_environment(self.env)
@@ -107,6 +131,25 @@ class ProcessGraph:
         self.processes.append(proc)
         return proc
 
+    def start_command(self, name: str, cmd: list[str]) -> NodeProcess:
+        """Start `cmd` in a session of its own (a Ctrl-C in the terminal reaches only us, and we
+        stop the nodes in order), its output to <log_dir>/<name>.log and to stdout as
+        `[name] line`."""
+        popen = subprocess.Popen(
+            cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=self.env,
+            start_new_session=True, preexec_fn=_die_with_parent,
+        )  # fmt: skip
+        log_path = self.log_dir / f"{name}.log"
+        assert popen.stdout is not None
+        thread = threading.Thread(
+            target=_echo_lines, args=(popen.stdout, log_path, f"[{name}] ", self._echo_lock),
+            daemon=True,
+        )  # fmt: skip
+        thread.start()
+        proc = NodeProcess(name, popen, log_path, thread)
+        self.processes.append(proc)
+        return proc
+
     def wait(self, proc: NodeProcess, timeout_s: float) -> int:
         try:
             return proc.popen.wait(timeout=timeout_s)
@@ -116,17 +159,20 @@ class ProcessGraph:
             ) from err
 
     def stop(self, proc: NodeProcess, timeout_s: float = 10.0) -> int:
+        """SIGINT (the node drains and exits), then SIGTERM, then SIGKILL; -> its exit code."""
         if proc.popen.poll() is None:
             proc.popen.send_signal(signal.SIGINT)
             try:
-                return proc.popen.wait(timeout=timeout_s)
+                proc.popen.wait(timeout=timeout_s)
             except subprocess.TimeoutExpired:
                 proc.popen.terminate()
                 try:
-                    return proc.popen.wait(timeout=3)
+                    proc.popen.wait(timeout=3)
                 except subprocess.TimeoutExpired:
                     proc.popen.kill()
-                    return proc.popen.wait()
+                    proc.popen.wait()
+        if proc.echo_thread is not None:
+            proc.echo_thread.join(timeout=2.0)
         return int(proc.popen.returncode)
 
     def stop_all(self) -> None:
@@ -147,3 +193,18 @@ def wait_until(predicate: Any, timeout_s: float, period_s: float = 0.05) -> bool
             return True
         time.sleep(period_s)
     return bool(predicate())
+
+
+def node_command(node: Any) -> list[str]:
+    """A graph.PlannedNode as a command line: its config file, then the run's parameter file,
+    then the run's parameters (later ones win), remaps and namespace."""
+    cmd = [executable(node.executable), "--ros-args"]
+    for path in node.params_files:
+        cmd += ["--params-file", str(path)]
+    for key, value in node.params.items():
+        cmd += ["-p", f"{key}:={ros_arg(value)}"]
+    for source, target in node.remaps:
+        cmd += ["-r", f"{source}:={target}"]
+    if node.namespace.strip("/"):
+        cmd += ["-r", f"__ns:=/{node.namespace.strip('/')}"]
+    return cmd

@@ -1,0 +1,195 @@
+"""The one description of the live graph: which nodes run, with which config and arguments.
+
+Read by `launch/dsposer.launch.py` (native ROS installs) and by `dsposer up` (processes, or one
+process with a multi-threaded executor), so the two start the same nodes the same way. No rclpy.
+
+A node is an entry of NODES: its name, console script, node class (for the one-process run),
+config file `config/<name>.yaml`, the condition that selects it and the parameters a run gives it.
+Adding the body generator is one more entry (and its topic in TOPICS).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from dsposer_ros.errors import DsposerError
+
+HAND_DETECTION_MODES = ("simulated_fov", "device", "video")
+
+# What each hand_detection mode takes from a bag (ground truth is for evaluation).
+PLAYED_TOPICS = {
+    "simulated_fov": ["/hmd/pose", "/ground_truth/hands"],
+    "device": ["/hmd/pose", "/hands/device"],
+    "video": ["/hmd/pose", "/camera/image_raw", "/camera/image_raw/compressed",
+              "/camera/camera_info"],
+}  # fmt: skip
+EVALUATION_TOPICS = ["/ground_truth/hands", "/ground_truth/body"]
+# Flow control of a bag replay: topic -> how far (s of bag time) the player may run ahead of the
+# graph's newest answer there (docs/architecture.md, "Flow control").
+PROGRESS_TOPICS = {"/hands/observations": 0.2, "/hands/imputed": 1.0}
+
+
+@dataclass(frozen=True)
+class Topic:
+    """A topic of the chain. Every message's header stamp is that of the head pose it answers,
+    so any subscriber can compute the latency (the monitor does)."""
+
+    name: str
+    msgtype: str  # package/msg/Type
+
+
+# The chain, source first: what `dsposer monitor` watches.
+TOPICS = [
+    Topic("/hmd/pose", "geometry_msgs/msg/PoseStamped"),
+    Topic("/hands/observations", "dsposer_msgs/msg/HandObservations"),
+    Topic("/hands/imputed", "dsposer_msgs/msg/ImputedHandTrajectory"),
+]
+RECORDED_TOPICS = [
+    "/hmd/pose", "/ground_truth/hands", "/ground_truth/body", "/hands/observations",
+    "/hands/imputed", "/diagnostics",
+]  # fmt: skip
+
+
+@dataclass(frozen=True)
+class GraphOptions:
+    """What a run chooses: the launch file's arguments and `dsposer up`'s options."""
+
+    bag: str = ""  # a bag to replay; empty: live (a headset driver publishes /hmd/pose)
+    rate: float = 1.0
+    mode: str = ""  # hand_detection mode; empty: config/hand_detection.yaml's
+    record: str = ""  # a bag folder to record the chain into; empty: no recorder
+    params_file: str = ""  # a parameter file for every node, after its own config file
+    namespace: str = ""
+    remaps: tuple[tuple[str, str], ...] = ()
+    # node name -> more parameters (e.g. video mode's camera parameters read from the bag)
+    overrides: dict[str, dict[str, Any]] = field(default_factory=dict)
+
+    @property
+    def sim_time(self) -> bool:
+        return bool(self.bag)
+
+
+def _player_params(o: GraphOptions) -> dict[str, Any]:
+    inputs = PLAYED_TOPICS[o.mode or "simulated_fov"]
+    played = list(dict.fromkeys(inputs + (EVALUATION_TOPICS if o.record else [])))
+    # Wait until the graph listens (volatile topics lose what comes before); of the two image
+    # topics hand_detection takes one.
+    waited = [t for t in played if not t.startswith("/camera/image_raw")]
+    return {
+        "bag": o.bag, "rate": o.rate, "topics": played,
+        "wait_for_subscribers_s": 20.0, "wait_for_topics": waited,
+        "flow.progress_topics": list(PROGRESS_TOPICS),
+        "flow.max_lead_s": list(PROGRESS_TOPICS.values()),
+    }  # fmt: skip
+
+
+def _detection_params(o: GraphOptions) -> dict[str, Any]:
+    return {"mode": o.mode} if o.mode else {}
+
+
+def _recorder_params(o: GraphOptions) -> dict[str, Any]:
+    return {"output": o.record, "topics": RECORDED_TOPICS, "overwrite": True}
+
+
+@dataclass(frozen=True)
+class NodeEntry:
+    name: str  # node name, log prefix, config/<name>.yaml
+    executable: str  # console script (setup.py) that `ros2 run` / a process starts
+    node_class: str  # module:Class, for the one-process run
+    selected: Callable[[GraphOptions], bool] = lambda o: True
+    params: Callable[[GraphOptions], dict[str, Any]] = lambda o: {}
+    # Stopping order: lower first. Upstream first, so each node drains what it was sent.
+    stop_order: int = 50
+
+
+NODES = [
+    NodeEntry("bag_player", "bag_player", "dsposer_ros.nodes.bag_player:BagPlayer",
+              selected=lambda o: bool(o.bag), params=_player_params, stop_order=0),
+    NodeEntry("hand_detection", "hand_detection",
+              "dsposer_ros.nodes.hand_detection:HandDetectionNode", params=_detection_params,
+              stop_order=10),
+    NodeEntry("imputation", "imputation", "dsposer_ros.nodes.imputation:ImputationNode",
+              stop_order=20),
+    NodeEntry("bag_recorder", "bag_recorder", "dsposer_ros.nodes.bag_recorder:BagRecorder",
+              selected=lambda o: bool(o.record), params=_recorder_params, stop_order=90),
+]  # fmt: skip
+
+
+@dataclass(frozen=True)
+class PlannedNode:
+    """One node of a run, fully decided: what the launch file's Node() and a process need."""
+
+    name: str
+    executable: str
+    node_class: str
+    params_files: list[Path]
+    params: dict[str, Any]
+    stop_order: int
+    remaps: list[tuple[str, str]] = field(default_factory=list)
+    namespace: str = ""
+
+    @property
+    def fully_qualified_name(self) -> str:
+        ns = "/" + self.namespace.strip("/") if self.namespace.strip("/") else ""
+        return f"{ns}/{self.name}"
+
+
+def plan(options: GraphOptions, config_dir: Path | None = None) -> list[PlannedNode]:
+    """The nodes `options` select, in start order (the player last: it waits for the graph)."""
+    if options.mode and options.mode not in HAND_DETECTION_MODES:
+        raise DsposerError(f"mode {options.mode!r}: expected one of {HAND_DETECTION_MODES}")
+    if config_dir is None:
+        from dsposer_ros.resources import find_resource
+
+        config_dir = find_resource("config")
+    planned = []
+    for entry in NODES:
+        if not entry.selected(options):
+            continue
+        files = [Path(config_dir) / f"{entry.name}.yaml"]
+        files = [f for f in files if f.is_file()]
+        if options.params_file:
+            files.append(Path(options.params_file))
+        params = {**entry.params(options), **options.overrides.get(entry.name, {})}
+        if options.sim_time:
+            params["use_sim_time"] = True
+        planned.append(
+            PlannedNode(entry.name, entry.executable, entry.node_class, files, params,
+                        entry.stop_order, list(options.remaps), options.namespace)
+        )  # fmt: skip
+    return sorted(planned, key=lambda n: n.executable == "bag_player")
+
+
+def parse_remap(text: str) -> tuple[str, str]:
+    """'from:=to' -> (from, to), as `-r` and launch's remappings take it."""
+    source, sep, target = text.partition(":=")
+    if not sep or not source or not target:
+        raise DsposerError(f"remap {text!r}: expected FROM:=TO")
+    return source, target
+
+
+def options_from_launch(arguments: dict[str, str]) -> GraphOptions:
+    """The launch file's argument strings (LaunchConfiguration values) -> GraphOptions."""
+    remaps = tuple(parse_remap(r) for r in arguments.get("remaps", "").split() if r)
+    return GraphOptions(
+        bag=arguments.get("bag", ""), rate=float(arguments.get("rate", "") or 1.0),
+        mode=arguments.get("mode", ""), record=arguments.get("record", ""),
+        params_file=arguments.get("params_file", ""), namespace=arguments.get("namespace", ""),
+        remaps=remaps,
+    )  # fmt: skip
+
+
+# The launch file's arguments: name -> (default, description).
+LAUNCH_ARGUMENTS = {
+    "bag": ("", "bag to replay (folder or .mcap); empty: live input from a headset driver"),
+    "rate": ("1.0", "replay speed (<= 0: as fast as the graph goes)"),
+    "mode": ("", f"hand_detection mode: {', '.join(HAND_DETECTION_MODES)} "
+                 "(empty: config/hand_detection.yaml's)"),
+    "record": ("", "bag folder to record the chain into; empty: no recorder"),
+    "params_file": ("", "parameter file for every node, applied after config/<node>.yaml"),
+    "namespace": ("", "namespace of the nodes (topics are absolute: move them with remaps)"),
+    "remaps": ("", "space-separated FROM:=TO topic remaps for every node"),
+}  # fmt: skip

@@ -1,0 +1,87 @@
+"""`dsposer up`: the graph from dsposer_ros/graph.py, as processes and in one process."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+import pytest
+from dsposer_msgs.msg import ImputedHandTrajectory
+from helpers.ros_probe import Probe
+
+from dsposer_ros.resources import find_resource
+
+
+def children_of(pid: int) -> list[int]:
+    found = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                stat = (entry / "stat").read_text()
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                found.append(int(entry.name))
+    return found
+
+
+def alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+def start_up(tmp_path: Path, *extra: str) -> tuple[subprocess.Popen[str], list[str]]:
+    bag = find_resource("bags/bandai_test_walk")
+    cmd = [sys.executable, "-m", "dsposer_ros.cli", "up", "--bag", str(bag),
+           "--log-dir", str(tmp_path / "logs"), *extra]  # fmt: skip
+    up = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    lines: list[str] = []
+    assert up.stdout is not None
+    threading.Thread(target=lambda: lines.extend(up.stdout), daemon=True).start()
+    return up, lines
+
+
+@pytest.mark.parametrize("one_process", [False, True], ids=["processes", "one_process"])
+def test_up_replays_a_bag_and_stops_cleanly_on_ctrl_c(
+    tmp_path: Path, rclpy_context: object, one_process: bool
+) -> None:
+    probe = Probe(rclpy_context)
+    imputed = probe.collect(ImputedHandTrajectory, "/hands/imputed")
+    up, lines = start_up(tmp_path, *(["--one-process"] if one_process else []))
+    try:
+        assert probe.spin_until(lambda: len(imputed) >= 2, 60.0), "".join(lines)
+        nodes = children_of(up.pid)
+        assert len(nodes) == (0 if one_process else 3), nodes
+        up.send_signal(signal.SIGINT)
+        assert up.wait(timeout=30) == 0, "".join(lines)
+    finally:
+        if up.poll() is None:
+            up.kill()
+        probe.close()
+    output = "".join(lines)
+    assert not [pid for pid in nodes if alive(pid)]
+    if one_process:
+        assert "in one process" in output and "[imputation]: active" in output
+    else:
+        for name in ("hand_detection", "imputation", "bag_player"):
+            assert f"\n[{name}] [INFO]" in output, output
+    assert "Traceback" not in output, output
+    # Stamps of the windows are head pose stamps of the bag (sim time), newest last.
+    assert imputed[0].header.stamp == imputed[0].stamps[-1]
+
+
+def test_up_exits_non_zero_when_a_node_fails(tmp_path: Path) -> None:
+    params = tmp_path / "bad.yaml"
+    params.write_text("/**:\n  ros__parameters:\n    rate: 1.0\n")
+    cmd = [sys.executable, "-m", "dsposer_ros.cli", "up", "--bag", str(tmp_path / "missing"),
+           "--log-dir", str(tmp_path / "logs"), "--params-file", str(params)]  # fmt: skip
+    result = subprocess.run(cmd, capture_output=True, text=True, timeout=60, env=os.environ)
+    assert result.returncode == 1, result.stdout + result.stderr
+    assert "[up] bag_player exited with code 1" in result.stdout
