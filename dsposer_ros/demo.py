@@ -18,31 +18,11 @@ from pathlib import Path
 
 from dsposer_ros.bags.io import BagReader
 from dsposer_ros.errors import DsposerError
+from dsposer_ros.graph import EVALUATION_TOPICS, PLAYED_TOPICS, PROGRESS_TOPICS, RECORDED_TOPICS
 from dsposer_ros.launching import NodeProcess, ProcessGraph
 from dsposer_ros.resources import find_resource
 
 DEFAULT_BAG = "bags/bandai_demo_hands"
-RECORDED_TOPICS = [
-    "/hmd/pose",
-    "/ground_truth/hands",
-    "/ground_truth/body",
-    "/hands/observations",
-    "/hands/imputed",
-    "/diagnostics",
-]
-# Flow control: the header stamps here tell the player how far the graph has got, and how far
-# ahead of each it may play (s). Observations answer every frame: a short lead keeps bursts small
-# (camera images are large, and their queue holds 30). Windows answer every stride (20 frames,
-# 0.67 s): their lead must be longer.
-PROGRESS_TOPICS = {"/hands/observations": 0.2, "/hands/imputed": 1.0}
-# What each hand_detection mode takes from the bag; ground truth is for the report.
-PLAYED_TOPICS = {
-    "simulated_fov": ["/hmd/pose", "/ground_truth/hands"],
-    "device": ["/hmd/pose", "/hands/device"],
-    "video": ["/hmd/pose", "/camera/image_raw", "/camera/image_raw/compressed",
-              "/camera/camera_info"],
-}  # fmt: skip
-EVALUATION_TOPICS = ["/ground_truth/hands", "/ground_truth/body"]
 
 
 def run_demo(

@@ -28,7 +28,9 @@ PLAYED_TOPICS = {
 }  # fmt: skip
 EVALUATION_TOPICS = ["/ground_truth/hands", "/ground_truth/body"]
 # Flow control of a bag replay: topic -> how far (s of bag time) the player may run ahead of the
-# graph's newest answer there (docs/architecture.md, "Flow control").
+# graph's newest answer there (docs/architecture.md, "Flow control"). Observations answer every
+# frame: a short lead keeps bursts small (camera images are large, their queue holds 30). Windows
+# answer every stride (20 frames, 0.67 s): their lead must be longer.
 PROGRESS_TOPICS = {"/hands/observations": 0.2, "/hands/imputed": 1.0}
 
 
@@ -64,12 +66,14 @@ class GraphOptions:
     params_file: str = ""  # a parameter file for every node, after its own config file
     namespace: str = ""
     remaps: tuple[tuple[str, str], ...] = ()
+    # Follow /clock; None: with a bag (set it for `ros2 bag play --clock` beside the graph).
+    use_sim_time: bool | None = None
     # node name -> more parameters (e.g. video mode's camera parameters read from the bag)
     overrides: dict[str, dict[str, Any]] = field(default_factory=dict)
 
     @property
     def sim_time(self) -> bool:
-        return bool(self.bag)
+        return bool(self.bag) if self.use_sim_time is None else self.use_sim_time
 
 
 def _player_params(o: GraphOptions) -> dict[str, Any]:
@@ -156,6 +160,8 @@ def plan(options: GraphOptions, config_dir: Path | None = None) -> list[PlannedN
         params = {**entry.params(options), **options.overrides.get(entry.name, {})}
         if options.sim_time:
             params["use_sim_time"] = True
+        if entry.name == "bag_player":
+            params.pop("use_sim_time", None)  # the player makes the clock
         planned.append(
             PlannedNode(entry.name, entry.executable, entry.node_class, files, params,
                         entry.stop_order, list(options.remaps), options.namespace)
@@ -174,7 +180,9 @@ def parse_remap(text: str) -> tuple[str, str]:
 def options_from_launch(arguments: dict[str, str]) -> GraphOptions:
     """The launch file's argument strings (LaunchConfiguration values) -> GraphOptions."""
     remaps = tuple(parse_remap(r) for r in arguments.get("remaps", "").split() if r)
+    sim_time = arguments.get("use_sim_time", "").strip().lower()
     return GraphOptions(
+        use_sim_time=None if not sim_time else sim_time in ("true", "1", "yes"),
         bag=arguments.get("bag", ""), rate=float(arguments.get("rate", "") or 1.0),
         mode=arguments.get("mode", ""), record=arguments.get("record", ""),
         params_file=arguments.get("params_file", ""), namespace=arguments.get("namespace", ""),
@@ -192,4 +200,5 @@ LAUNCH_ARGUMENTS = {
     "params_file": ("", "parameter file for every node, applied after config/<node>.yaml"),
     "namespace": ("", "namespace of the nodes (topics are absolute: move them with remaps)"),
     "remaps": ("", "space-separated FROM:=TO topic remaps for every node"),
+    "use_sim_time": ("", "follow /clock: true or false (empty: true with a bag)"),
 }  # fmt: skip

@@ -1,31 +1,55 @@
-"""Native ROS 2 Jazzy: hand detection + imputation with their config files.
+"""Native ROS 2 Jazzy: the live graph of dsposer_ros/graph.py (what `dsposer up` starts).
 
-    ros2 launch dsposer_ros dsposer.launch.py mode:=simulated_fov use_sim_time:=true
-    ros2 bag play <bag> --clock     # in another terminal
+    ros2 launch dsposer_ros dsposer.launch.py bag:=<bag>           # replay (player, sim time)
+    ros2 launch dsposer_ros dsposer.launch.py mode:=device         # live: a headset driver
+    ros2 launch dsposer_ros dsposer.launch.py use_sim_time:=true   # beside ros2 bag play --clock
+    ... params_file:=my.yaml namespace:=user1 remaps:="/hmd/pose:=/quest/pose" record:=out/bag
 
-(launch is not on PyPI: without a native install, `dsposer demo` starts the same graph.)
+Every node gets config/<node>.yaml, then `params_file`, then the run's parameters. The nodes come
+from `launch_nodes`, which needs no `launch` (the tests call it where launch is not installed).
 """
 
-import os
+from __future__ import annotations
 
-from ament_index_python.packages import get_package_share_directory
-from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument
-from launch.substitutions import LaunchConfiguration
-from launch_ros.actions import Node
+from typing import Any
+
+from dsposer_ros.graph import LAUNCH_ARGUMENTS, options_from_launch, plan
 
 
-def generate_launch_description() -> LaunchDescription:
-    config = os.path.join(get_package_share_directory("dsposer_ros"), "config")
-    use_sim_time = LaunchConfiguration("use_sim_time")
-    return LaunchDescription([
-        DeclareLaunchArgument("mode", default_value="simulated_fov",
-                              description="hand_detection mode: simulated_fov, device or video"),
-        DeclareLaunchArgument("use_sim_time", default_value="true",
-                              description="follow /clock (bag replay)"),
-        Node(package="dsposer_ros", executable="hand_detection", name="hand_detection",
-             parameters=[os.path.join(config, "hand_detection.yaml"),
-                         {"mode": LaunchConfiguration("mode"), "use_sim_time": use_sim_time}]),
-        Node(package="dsposer_ros", executable="imputation", name="imputation",
-             parameters=[os.path.join(config, "imputation.yaml"), {"use_sim_time": use_sim_time}]),
-    ])  # fmt: skip
+def launch_nodes(arguments: dict[str, str]) -> list[dict[str, Any]]:
+    """Launch argument values -> keyword arguments of one launch_ros Node per graph node."""
+    return [
+        {
+            "package": "dsposer_ros",
+            "executable": node.executable,
+            "name": node.name,
+            "namespace": node.namespace.strip("/") or None,
+            "parameters": [*(str(p) for p in node.params_files), node.params],
+            "remappings": list(node.remaps),
+            "output": "screen",
+        }
+        for node in plan(options_from_launch(arguments))
+    ]
+
+
+def _nodes(context: Any) -> list[Any]:
+    from launch.substitutions import LaunchConfiguration
+    from launch_ros.actions import Node
+
+    arguments = {name: LaunchConfiguration(name).perform(context) for name in LAUNCH_ARGUMENTS}
+    return [Node(**kwargs) for kwargs in launch_nodes(arguments)]
+
+
+def generate_launch_description() -> Any:
+    from launch import LaunchDescription
+    from launch.actions import DeclareLaunchArgument, OpaqueFunction
+
+    return LaunchDescription(
+        [
+            *(
+                DeclareLaunchArgument(name, default_value=default, description=text)
+                for name, (default, text) in LAUNCH_ARGUMENTS.items()
+            ),
+            OpaqueFunction(function=_nodes),
+        ]
+    )

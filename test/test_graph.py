@@ -1,0 +1,106 @@
+"""The one graph description: what `dsposer up` and the launch file start from it."""
+
+from __future__ import annotations
+
+import importlib.util
+import py_compile
+import re
+from pathlib import Path
+
+import pytest
+import yaml
+
+from dsposer_ros.graph import NODES, GraphOptions, plan
+from dsposer_ros.launching import node_command
+from dsposer_ros.resources import REPO_ROOT
+from dsposer_ros.ros.one_process import parameter_files
+
+LAUNCH_FILE = REPO_ROOT / "launch" / "dsposer.launch.py"
+
+
+def load_launch_file():
+    spec = importlib.util.spec_from_file_location("dsposer_launch", LAUNCH_FILE)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_every_node_is_a_console_script_with_a_config_file() -> None:
+    scripts = re.findall(r'"(\w+)": "dsposer_ros\.nodes', (REPO_ROOT / "setup.py").read_text())
+    for entry in NODES:
+        assert entry.executable in scripts
+        assert (REPO_ROOT / "config" / f"{entry.name}.yaml").is_file()
+        module, _, cls = entry.node_class.partition(":")
+        assert f"class {cls}(" in (REPO_ROOT / (module.replace(".", "/") + ".py")).read_text()
+
+
+def test_live_input_has_no_player_and_no_sim_time() -> None:
+    nodes = {n.name: n for n in plan(GraphOptions())}
+    assert set(nodes) == {"hand_detection", "imputation"}
+    assert all("use_sim_time" not in n.params for n in nodes.values())
+    assert nodes["hand_detection"].params == {}  # mode from its config file
+
+
+def test_a_bag_adds_the_player_last_and_sim_time() -> None:
+    nodes = plan(GraphOptions(bag="b", mode="device", record="out", rate=0.0))
+    assert [n.name for n in nodes] == ["hand_detection", "imputation", "bag_recorder", "bag_player"]
+    by_name = {n.name: n for n in nodes}
+    player = by_name["bag_player"].params
+    assert player["bag"] == "b" and player["rate"] == 0.0 and "use_sim_time" not in player
+    assert "/hands/device" in player["topics"] and "/ground_truth/body" in player["topics"]
+    assert by_name["hand_detection"].params == {"mode": "device", "use_sim_time": True}
+    assert sorted(nodes, key=lambda n: n.stop_order)[0].name == "bag_player"
+
+
+def test_command_line_has_config_then_run_file_then_parameters(tmp_path: Path) -> None:
+    options = GraphOptions(
+        bag="b", params_file=str(tmp_path / "p.yaml"), namespace="user1",
+        remaps=(("/hmd/pose", "/quest/pose"),),
+    )  # fmt: skip
+    node = next(n for n in plan(options) if n.name == "hand_detection")
+    cmd = node_command(node)
+    files = [cmd[i + 1] for i, a in enumerate(cmd) if a == "--params-file"]
+    assert files == [str(REPO_ROOT / "config" / "hand_detection.yaml"), str(tmp_path / "p.yaml")]
+    assert cmd.index("-p") > cmd.index(str(tmp_path / "p.yaml"))
+    assert "use_sim_time:=true" in cmd and "/hmd/pose:=/quest/pose" in cmd
+    assert "__ns:=/user1" in cmd and node.fully_qualified_name == "/user1/hand_detection"
+
+
+def test_one_process_parameters_are_keyed_by_node(tmp_path: Path) -> None:
+    nodes = plan(GraphOptions(bag="b", namespace="ns"))
+    files = parameter_files(nodes, tmp_path)
+    configs = yaml.safe_load(files[0].read_text())
+    run = yaml.safe_load(files[-1].read_text())
+    # Each config reaches only its own node (both declare output_topic).
+    assert configs["/ns/imputation"]["ros__parameters"]["output_topic"] == "/hands/imputed"
+    detection = configs["/ns/hand_detection"]["ros__parameters"]
+    assert detection["output_topic"] == "/hands/observations"
+    assert run["/ns/bag_player"]["ros__parameters"]["flow"]["max_lead_s"] == [0.2, 1.0]
+
+
+def test_launch_file_builds_its_nodes_from_the_description() -> None:
+    py_compile.compile(str(LAUNCH_FILE), doraise=True)
+    launch = load_launch_file()
+    defaults = {"bag": "", "mode": "", "rate": "1.0"}
+    assert [n["executable"] for n in launch.launch_nodes(defaults)] == [
+        "hand_detection", "imputation",
+    ]  # fmt: skip
+    nodes = launch.launch_nodes(
+        {"bag": "x", "mode": "video", "remaps": "/a:=/b /c:=/d", "namespace": "/u/",
+         "use_sim_time": ""}
+    )  # fmt: skip
+    assert [n["name"] for n in nodes][-1] == "bag_player"
+    detection = nodes[0]
+    assert detection["namespace"] == "u" and detection["remappings"] == [("/a", "/b"), ("/c", "/d")]
+    assert detection["parameters"][0].endswith("config/hand_detection.yaml")
+    assert detection["parameters"][-1] == {"mode": "video", "use_sim_time": True}
+    live = launch.launch_nodes({"use_sim_time": "true"})
+    assert all(n["parameters"][-1] == {"use_sim_time": True} for n in live)
+
+
+def test_launch_description_with_launch_installed() -> None:
+    pytest.importorskip("launch")
+    pytest.importorskip("launch_ros")
+    description = load_launch_file().generate_launch_description()
+    names = {getattr(a, "name", None) for a in description.entities}
+    assert {"bag", "mode", "params_file", "namespace", "remaps"} <= names
