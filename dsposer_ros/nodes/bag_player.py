@@ -237,8 +237,10 @@ class BagPlayer(Node):
 
     def _play(self) -> None:
         try:
+            self.diagnostics.set_value("state", "waiting for subscribers")
             if self.wait_for_subscribers_s > 0:
                 self._wait_for_subscribers()
+            self.diagnostics.set_value("state", "playing")
             if self.progress_topics:
                 self._subscribe_progress()
             time.sleep(self.start_delay_s)
@@ -255,6 +257,7 @@ class BagPlayer(Node):
             self.exit_code = 1
         finally:
             self._flush()
+            self.diagnostics.set_value("state", "done" if self.exit_code == 0 else "failed")
             self.diagnostics.publish()
             self._done.set()
 
@@ -293,6 +296,7 @@ class BagPlayer(Node):
             self._clock_pub.publish(clock)
         self._topic_publishers[message.topic].publish(message.data)
         self.diagnostics.count("played")
+        self.diagnostics.published(message.topic)
 
 
 def main(args: list[str] | None = None) -> None:

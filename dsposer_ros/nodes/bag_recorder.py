@@ -137,12 +137,14 @@ class BagRecorder(Node):
             return
 
         def on_message(data: bytes, topic: str = topic) -> None:
+            self.diagnostics.received(topic)
             self._write(topic, data)
 
         self._recorded_topics[topic] = self.create_subscription(
             cls, topic, self.diagnostics.guard(on_message), self._qos_for(topic), raw=True
         )
         self.get_logger().info(f"recording {topic} ({msgtype})")
+        self.diagnostics.set_value("state", f"recording {len(self._recorded_topics)} topics")
 
     def _write(self, topic: str, data: bytes) -> None:
         if self._writer is None or self._done:

@@ -104,6 +104,8 @@ class HandDetectionNode(Node):
             self, "device.apply_fov", False, "Also gate device hands by the field of view."
         )
         self.diagnostics = DiagnosticsReporter(self)
+        self.diagnostics.latency_reference_topic = self.head_topic
+        self.diagnostics.set_value("state", f"running ({self.mode})")
         self.exit_code = 0
         rect = None
         if self.rect_h_deg > 0 and self.rect_v_deg > 0:
@@ -138,6 +140,7 @@ class HandDetectionNode(Node):
             )  # fmt: skip
         else:
             self.diagnostics.error(f"unknown mode {self.mode!r}; expected one of {MODES}")
+            self.diagnostics.set_value("state", f"stopped: unknown mode {self.mode!r}")
             self.exit_code = 2
         self.get_logger().info(f"mode {self.mode} -> {self.output_topic}")
 
@@ -234,6 +237,7 @@ class HandDetectionNode(Node):
 
     def _publish(self, msg: HandObservations, n_visible: int) -> None:
         self.publisher.publish(msg)
+        self.diagnostics.published(self.output_topic, stamp_ns(msg.header.stamp))
         self.diagnostics.count("frames")
         self.diagnostics.count(f"frames with {n_visible} hands visible")
 

@@ -87,6 +87,7 @@ class ImputationNode(AutostartLifecycleNode):
         self.hands_topic = declare(self, "hands_topic", "/hands/observations", "Hands input.")
         self.output_topic = declare(self, "output_topic", "/hands/imputed", "Imputed output.")
         self.imputer: HandTrajectoryImputer | None = None
+        self.diagnostics.latency_reference_topic = self.head_topic
         self.exit_code = 0
 
     # -- lifecycle -------------------------------------------------------------------------
@@ -195,11 +196,16 @@ class ImputationNode(AutostartLifecycleNode):
                 self.diagnostics.warn("window reset", f"window reset: {event.reason}")
                 self.diagnostics.count("resets")
                 self.sliding.reset()
+                self._report_fill()
                 continue
             self.sliding.push(event)
+            self._report_fill()
             self.diagnostics.count("frames")
             if self.sliding.due():
                 self._impute_and_publish()
+
+    def _report_fill(self) -> None:
+        self.diagnostics.set_value("window fill", f"{len(self.sliding)}/{self.sliding.length}")
 
     def _impute_and_publish(self) -> None:
         assert self.imputer is not None
@@ -221,6 +227,8 @@ class ImputationNode(AutostartLifecycleNode):
             ensemble_size=self.imputer.ensemble_size,
         )
         self.trajectory_pub.publish(msg)
+        # The newest frame's stamp is the head pose the window answers.
+        self.diagnostics.published(self.output_topic, int(stamps[-1]))
         self.marker_pub.publish(
             imputed_hand_markers(msg.header, result.mean, result.total, result.observed)
         )

@@ -3,7 +3,13 @@
 Each node owns one. Callbacks call `count(what)`, `drop(reason)` (an input lost, with a WARN),
 `skip(reason)` (an input left out on purpose, e.g. decimated: counted, not a warning), `warn(key,
 text)` or `error(text)`; the reporter publishes a DiagnosticArray once a second with the counts,
-the drop and skip reasons and the worst recent level. Every warning and drop reason is logged the
+the drop and skip reasons and the worst recent level. Rates and latency (dsposer_ros/metering.py,
+steady time, over the last RATE_WINDOW_S): `received(topic, msg)` per input message (ros/inputs.py
+calls it) and `published(topic, stamp_ns)` per output give `input rate (Hz) <topic>` and `output
+rate (Hz) <topic>`; an output whose stamp is that of a head pose received on
+`latency_reference_topic` adds `latency (ms) <topic>` (p50 / p95 / max from that head pose's
+arrival to the output: the time the node took, queueing included). `state` (a callable) gives the
+node's state (`state` value, e.g. a lifecycle node's). Every warning and drop reason is logged the
 first time, then at most once per LOG_EVERY_S with how many happened since ("(x29 since)"), so
 bad input cannot flood the log. Under use_sim_time nothing is published before the first /clock
 (a stamp of 0 would be a lie on a recording).
@@ -12,6 +18,7 @@ bad input cannot flood the log. Under use_sim_time nothing is published before t
 from __future__ import annotations
 
 import functools
+import threading
 import time
 import traceback
 from collections import Counter
@@ -22,6 +29,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 
+from dsposer_ros.metering import ArrivalTimes, LatencyWindow, RateMeter, format_percentiles
 from dsposer_ros.ros.params import steady_timer
 
 # DiagnosticStatus levels (the message constants are bytes in rclpy; we compare ints).
@@ -33,6 +41,8 @@ ERROR = 2
 STICKY_S = 5.0
 # A repeated warning is logged again at most this often, with the number since the last line.
 LOG_EVERY_S = 5.0
+# Rates and latency percentiles are over this much steady time.
+RATE_WINDOW_S = 5.0
 
 
 class DiagnosticsReporter:
@@ -50,10 +60,37 @@ class DiagnosticsReporter:
         self._last_problem_level = OK
         self._last_problem_text = ""
         self._last_problem_time = -1e9
+        self.latency_reference_topic = ""
+        self.state: Callable[[], str] | None = None
+        self._inputs: dict[str, RateMeter] = {}
+        self._outputs: dict[str, RateMeter] = {}
+        self._latency: dict[str, LatencyWindow] = {}
+        self._head_arrivals = ArrivalTimes()
+        self._meter_lock = threading.Lock()  # the bag player publishes from its own thread
         self._timer = steady_timer(node, period_s, self.publish)
 
     def count(self, what: str, n: int = 1) -> None:
         self.counts[what] += n
+
+    def received(self, topic: str, msg: Any = None) -> None:
+        """One input message arrived on `topic` (before any check)."""
+        now = time.monotonic()
+        header = getattr(msg, "header", None)
+        with self._meter_lock:
+            self._inputs.setdefault(topic, RateMeter(RATE_WINDOW_S)).tick(now)
+            if topic == self.latency_reference_topic and header is not None:
+                stamp = header.stamp
+                self._head_arrivals.arrived(stamp.sec * 1_000_000_000 + stamp.nanosec, now)
+
+    def published(self, topic: str, stamp_ns: int | None = None) -> None:
+        """One output message went out on `topic`, answering the head pose of `stamp_ns`."""
+        now = time.monotonic()
+        with self._meter_lock:
+            self._outputs.setdefault(topic, RateMeter(RATE_WINDOW_S)).tick(now)
+            arrival = None if stamp_ns is None else self._head_arrivals.arrival(stamp_ns)
+            if arrival is not None:
+                window = self._latency.setdefault(topic, LatencyWindow(RATE_WINDOW_S))
+                window.add(now, now - arrival)
 
     def set_value(self, key: str, value: object) -> None:
         self.values[key] = str(value)
@@ -142,6 +179,7 @@ class DiagnosticsReporter:
             KeyValue(key=f"skipped: {k}", value=str(v)) for k, v in sorted(self.skips.items())
         ]
         values += [KeyValue(key=k, value=v) for k, v in sorted(self.values.items())]
+        values += self._meter_values()
         return DiagnosticStatus(
             level=bytes([level]),
             name=self._name,
@@ -149,6 +187,24 @@ class DiagnosticsReporter:
             hardware_id="dsposer_ros",
             values=values,
         )
+
+    def _meter_values(self) -> list[KeyValue]:
+        with self._meter_lock:
+            return self._meter_values_unlocked()
+
+    def _meter_values_unlocked(self) -> list[KeyValue]:
+        now = time.monotonic()
+        values = [KeyValue(key="state", value=self.state())] if self.state is not None else []
+        for kind, meters in (("input", self._inputs), ("output", self._outputs)):
+            values += [
+                KeyValue(key=f"{kind} rate (Hz) {topic}", value=f"{meter.rate(now):.1f}")
+                for topic, meter in sorted(meters.items())
+            ]
+        values += [
+            KeyValue(key=f"latency (ms) {topic}", value=format_percentiles(w.percentiles(now)))
+            for topic, w in sorted(self._latency.items())
+        ]
+        return values
 
     def publish(self) -> None:
         self._flush_logs()

@@ -101,6 +101,7 @@ class InputSubscription:
         )
 
     def _on_message(self, msg: Any, info: dict[str, Any]) -> None:
+        self.diagnostics.received(self.topic, msg)
         lost = self.gaps.lost(info.get("publication_sequence_number"))
         if lost:
             self.diagnostics.drop(f"lost before the node ({self.topic})", n=lost)

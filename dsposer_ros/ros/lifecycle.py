@@ -25,6 +25,7 @@ class AutostartLifecycleNode(LifecycleNode):
             min_value=0.0,
         )
         self.diagnostics = DiagnosticsReporter(self)
+        self.diagnostics.state = lambda: str(self._state_machine.current_state[1])
         self._retry_timer = None
         if self.autostart:
             self._retry_timer = steady_timer(self, 0.01, self._bring_up)
