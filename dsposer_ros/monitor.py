@@ -6,8 +6,9 @@ head pose it answers (an imputed window: its newest frame's), so latency = when 
 minus when that head pose was current:
 - live (no /clock): arrival time on the system clock minus the stamp (the headset driver stamps
   in system time; a driver on another machine needs synchronised clocks);
-- replay (a /clock is heard, use_sim_time): arrival minus the moment the /clock reached the
-  stamp, both on this machine's steady clock. The bag's stamps are years old, and reading the
+- replay (a /clock is heard, use_sim_time, and the stamp is nearer its time than the system
+  clock's): arrival minus the moment the /clock reached the stamp, both on this machine's
+  steady clock. The bag's stamps are years old, and reading the
   /clock at arrival would round to its steps (a frame): this gives wall seconds at any rate.
 """
 
@@ -52,6 +53,10 @@ class ClockTrack:
     def last_heard(self) -> float | None:
         return self._steady[-1] if self._steady else None
 
+    @property
+    def last_sim_ns(self) -> int | None:
+        return self._sim[-1] if self._sim else None
+
     def reached(self, stamp_ns: int, now: float) -> float | None:
         """Steady time the clock first reached `stamp_ns`; `now` if it has not yet (a message
         can arrive before the /clock tick of its own time); None before any tick."""
@@ -92,7 +97,10 @@ class MonitorState:
         stats.rate.tick(now)
         if not stamp_ns:
             return
-        if self.sim_time(now):
+        last_sim = self.clock.last_sim_ns
+        # A stamp is on whichever time base it is nearer: a bag's /clock or the system clock
+        # (a window that comes after the bag stopped is still on bag time).
+        if last_sim is not None and abs(stamp_ns - last_sim) < abs(stamp_ns - system_ns):
             reached = self.clock.reached(stamp_ns, now)
             latency = None if reached is None else max(now - reached, 0.0)
         else:

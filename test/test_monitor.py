@@ -29,6 +29,9 @@ def test_latency_under_a_bag_clock_is_wall_time_since_the_clock_reached_the_stam
         if k % 20 == 19:  # a window answering frame k, 25 ms after its head pose
             state.on_message("/hands/imputed", BAG_T0 + k * NS // 30, now + 0.025, 0)
     state.on_message("/hmd/pose", BAG_T0 + 60 * NS // 30, 102.0, 0)  # before its clock tick
+    # Long after the bag stopped (the /clock is silent) a last window is still on bag time.
+    state.on_message("/hands/imputed", BAG_T0 + 59 * NS // 30, 104.0, 2_000_000_000 * NS)
+    assert state.stats["/hands/imputed"].latency.percentiles(104.0).max < 3.0
     now = 102.0
     assert state.sim_time(now)
     head = state.stats["/hmd/pose"].latency.percentiles(now)
@@ -109,3 +112,8 @@ def test_monitor_against_a_replayed_bag(tmp_path: Path, rclpy_context: object) -
     )
     assert re.search(r"/imputation\s+dropped: wrong frame_id\s+\d+", output), output
     assert "latency from the head pose stamp (bag time (/clock))" in output
+    assert re.search(r"^/hands/imputed\s+[\d.]+\s+\d+\s+p50 [\d.]+ / p95", output, re.M)
+    # What the nodes report on /diagnostics: state, window fill, their own latency.
+    assert re.search(r"^/imputation\s+(OK|WARN)\s+active", output, re.M), output
+    assert re.search(r"/imputation\s+window fill\s+40/40", output), output
+    assert re.search(r"/imputation\s+latency \(ms\) /hands/imputed\s+p50", output), output
