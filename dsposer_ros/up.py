@@ -57,6 +57,8 @@ def run_processes(nodes: list[PlannedNode], log_dir: Path) -> int:
                 else:
                     say(f"{name} finished")
     finally:
+        if stop.requested:
+            say("stopping (upstream first; each node handles what it was sent)")
         codes = {}
         for node, proc in sorted(procs.values(), key=lambda np: np[0].stop_order):
             codes[node.name] = graph.stop(proc, timeout_s=30.0)

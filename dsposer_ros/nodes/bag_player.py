@@ -138,6 +138,11 @@ class BagPlayer(Node):
         self._stop.set()
         with self._progress:
             self._progress.notify_all()
+        # The playback thread still uses the publishers (its acks, a last status): let it end
+        # before the node is destroyed.
+        thread = getattr(self, "_thread", None)
+        if thread is not None and thread is not threading.current_thread():
+            thread.join(timeout=10.0)
 
     def _wait_for_subscribers(self) -> None:
         waited = {
