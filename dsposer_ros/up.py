@@ -2,8 +2,9 @@
 
 Each node its own process (as `ros2 launch dsposer_ros dsposer.launch.py` starts them), with its
 config file and the run's parameter file, its output on our stdout prefixed `[node] `; or, with
-`one_process`, every node in this process on a multi-threaded executor (no serialisation between
-processes, no process switches: the lowest latency). Ctrl-C / SIGTERM stops the nodes upstream
+`one_process`, every node in this process on a multi-threaded executor (no hops between
+processes: lower median latency, but one interpreter lock, so longer tails on few cores; figures
+in the README). Ctrl-C / SIGTERM stops the nodes upstream
 first, each handling what it was sent before it exits. A node that exits with an error stops the
 graph; the exit code is then 1. The bag player finishing its bag is not an error: the rest of the
 graph runs on until stopped.
