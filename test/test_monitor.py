@@ -117,3 +117,13 @@ def test_monitor_against_a_replayed_bag(tmp_path: Path, rclpy_context: object) -
     assert re.search(r"^/imputation\s+(OK|WARN)\s+active", output, re.M), output
     assert re.search(r"/imputation\s+window fill\s+40/40", output), output
     assert re.search(r"/imputation\s+latency \(ms\) /hands/imputed\s+p50", output), output
+
+
+def test_monitor_once_without_a_graph_reports_and_exits() -> None:
+    result = subprocess.run(
+        [sys.executable, "-m", "dsposer_ros.cli", "monitor", "--once"],
+        capture_output=True, text=True, timeout=30,
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.count("dsposer monitor:") == 1  # one report, not a refresh
+    assert "(no /diagnostics yet)" in result.stdout and "/hands/imputed" in result.stdout
