@@ -219,6 +219,10 @@ def main(argv: list[str] | None = None) -> None:
         # One line, whatever the library put in the message.
         print(f"dsposer {args.command}: error: {' '.join(str(err).split())}", file=sys.stderr)
         sys.exit(1)
+    except BrokenPipeError:
+        # `dsposer info BAG | head`: the reader left; that is not an error of ours.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        sys.exit(0)
 
 
 if __name__ == "__main__":

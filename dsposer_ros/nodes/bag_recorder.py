@@ -1,10 +1,12 @@
 """Bag recorder: writes chosen topics (or every topic it discovers) to a new rosbag2 MCAP bag.
 
 Messages are stored as the raw CDR bytes that arrived, so a play -> record round trip is
-byte-identical. The log time is the node's clock at reception: with use_sim_time it is the
-player's /clock, so replayed bags keep their timeline. Messages that arrive before the first
-/clock (the clock still reads 0) are held and logged at the first valid clock time, so a bag
-never starts in 1970; those still held when recording stops are dropped with a warning.
+byte-identical. The log time is the node's clock at reception; with use_sim_time it is the sim
+time of the newest /clock tick published before the message (by the DDS source timestamps, see
+bags/sim_log_time.py), so replayed bags keep their timeline exactly, however late the executor
+takes a message. Messages published before the first /clock are logged at the first valid clock
+time, so a bag never starts in 1970; those still without a clock when recording stops are
+dropped with a warning.
 The QoS of each subscription follows the publishers' (best effort if any publisher is), and
 their offered profiles and type hash go into the bag, as `ros2 bag record` does.
 
@@ -15,7 +17,9 @@ SIGKILL loses at most that much (the readers and `dsposer reindex` recover the r
 from __future__ import annotations
 
 import sys
+import time
 from pathlib import Path
+from typing import Any
 
 import rclpy.logging
 from rclpy.node import Node
@@ -25,8 +29,10 @@ from rclpy.qos import (
     QoSProfile,
     ReliabilityPolicy,
 )
+from rosgraph_msgs.msg import Clock
 
 from dsposer_ros.bags.io import BagWriter
+from dsposer_ros.bags.sim_log_time import SimLogTimes
 from dsposer_ros.errors import DsposerError
 from dsposer_ros.ros.bag_qos import offered_qos
 from dsposer_ros.ros.diagnostics import DiagnosticsReporter
@@ -68,7 +74,8 @@ class BagRecorder(Node):
         self.diagnostics = DiagnosticsReporter(self)
         self.exit_code = 0
         self._recorded_topics: dict[str, object] = {}
-        self._held: list[tuple[str, bytes]] = []
+        self._sim_time = bool(self.get_parameter("use_sim_time").value)
+        self._log_times: SimLogTimes[tuple[str, bytes]] = SimLogTimes()
         self._writer: BagWriter | None = None
         self._done = False
         if not self.output:
@@ -80,6 +87,8 @@ class BagRecorder(Node):
             self._fail(str(err))
             return
         self.get_logger().info(f"recording {self.topics or 'every topic'} to {self.output}")
+        if self._sim_time:
+            self.create_subscription(Clock, "/clock", self._on_clock_tick, QoSProfile(depth=1000))
         self._discover()
         steady_timer(self, self.discovery_period_s, self._discover)
         steady_timer(self, self.flush_period_s, self._flush)
@@ -136,36 +145,40 @@ class BagRecorder(Node):
             self._recorded_topics[topic] = None
             return
 
-        def on_message(data: bytes, topic: str = topic) -> None:
+        guarded = self.diagnostics.guard(self._write)
+
+        # Two parameters, so that rclpy passes the MessageInfo (its source timestamp).
+        def on_message(data: bytes, info: dict[str, Any], topic: str = topic) -> None:
             self.diagnostics.received(topic)
-            self._write(topic, data)
+            guarded(topic, data, info)
 
         self._recorded_topics[topic] = self.create_subscription(
-            cls, topic, self.diagnostics.guard(on_message), self._qos_for(topic), raw=True
+            cls, topic, on_message, self._qos_for(topic), raw=True
         )
         self.get_logger().info(f"recording {topic} ({msgtype})")
         self.diagnostics.set_value("state", f"recording {len(self._recorded_topics)} topics")
 
-    def _write(self, topic: str, data: bytes) -> None:
+    def _write(self, topic: str, data: bytes, info: dict[str, Any]) -> None:
         if self._writer is None or self._done:
             return
-        now_ns = self.get_clock().now().nanoseconds
-        if now_ns == 0:  # use_sim_time and no /clock yet: no log time to give it
-            if len(self._held) < MAX_HELD_MESSAGES:
-                self._held.append((topic, data))
-            else:
-                self.diagnostics.drop("arrived before /clock, too many held", topic)
+        if not self._sim_time:
+            self._record(topic, data, self.get_clock().now().nanoseconds)
             return
-        self._release_held(now_ns)
-        self._record(topic, data, now_ns)
+        if self._log_times.waiting >= MAX_HELD_MESSAGES:
+            self.diagnostics.drop("waiting for /clock, too many held", topic)
+            return
+        source_ns = int(info.get("source_timestamp", 0)) or time.time_ns()
+        for stamp_ns, (t, d) in self._log_times.add(source_ns, time.monotonic_ns(), (topic, data)):
+            self._record(t, d, stamp_ns)
 
-    def _release_held(self, now_ns: int) -> None:
-        held, self._held = self._held, []
-        for topic, data in held:
-            self._record(topic, data, now_ns)
+    def _on_clock_tick(self, msg: Clock, info: dict[str, Any]) -> None:
+        sim_ns = msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
+        source_ns = int(info.get("source_timestamp", 0)) or time.time_ns()
+        for stamp_ns, (t, d) in self._log_times.add_tick(source_ns, sim_ns):
+            self._record(t, d, stamp_ns)
 
-    def _record(self, topic: str, data: bytes, stamp_ns: int) -> None:
-        if self._writer is None or self._done:
+    def _record(self, topic: str, data: bytes, stamp_ns: int, stop_at_max: bool = True) -> None:
+        if self._writer is None or (self._done and stop_at_max):
             return
         self._writer.write_raw(topic, data, stamp_ns)
         self.diagnostics.count("recorded")
@@ -175,9 +188,8 @@ class BagRecorder(Node):
     def _flush(self) -> None:
         if self._writer is None:
             return
-        now_ns = self.get_clock().now().nanoseconds
-        if self._held and now_ns != 0:
-            self._release_held(now_ns)
+        for stamp_ns, (t, d) in self._log_times.expire(time.monotonic_ns()):
+            self._record(t, d, stamp_ns)
         self._writer.flush()
 
     def close(self) -> None:
@@ -185,9 +197,11 @@ class BagRecorder(Node):
             return
         # After Ctrl-C the context is gone; the node's logger would fail to publish to /rosout.
         logger = self.get_logger() if self.context.ok() else _closing_logger(self)
-        if self._held:
+        for stamp_ns, (t, d) in self._log_times.drain():
+            self._record(t, d, stamp_ns, stop_at_max=False)
+        if self._log_times.waiting:
             logger.warning(
-                f"{len(self._held)} messages arrived before any /clock and were not recorded"
+                f"{self._log_times.waiting} messages came before any /clock and were not recorded"
             )
         self._writer.close()
         logger.info(f"wrote {self.diagnostics.counts['recorded']} messages to {self.output}")
