@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 from dsposer_msgs.msg import BodyPose, HandObservation, HandObservations, ImputedHandTrajectory
 from helpers.sample_bags import write_sample_bag
+from rclpy.duration import Duration
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 
@@ -65,6 +66,10 @@ def test_custom_messages_survive_publish_subscribe_record(tmp_path: Path, rclpy_
         assert wait_until(lambda: all(p.get_subscription_count() > 0 for p in pubs.values()), 20)
         for topic, msg in messages:
             pubs[topic].publish(msg)
+        # A writer can count a reader before that reader has matched it back (seen on a loaded
+        # machine): reliable delivery is only certain once every reader acknowledged.
+        for topic, pub in pubs.items():
+            assert pub.wait_for_all_acked(Duration(seconds=15)), topic
         assert graph.wait(recorder, 20) == 0, recorder.log()
     node.destroy_node()
     with BagReader(out) as bag:
