@@ -31,6 +31,7 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from dsposer_msgs.msg import HandObservation, HandObservations, ImputedHandTrajectory
 from helpers.ros_probe import Probe, diagnostics_of, values
+from rclpy.duration import Duration
 
 from dsposer_ros.bags.converters.egocentric import read_hands_in_image
 from dsposer_ros.bags.converters.egocentric_render import (
@@ -110,6 +111,8 @@ def run_graph(
             }, name="hand_detection_guided", remap={"__node": "hand_detection_guided"})  # fmt: skip
             assert probe.wait_for_subscribers(), guided_node.log()
             imputed.publish(imputed_stand_in(stamps, truth))
+            # sent once: under load a reader counted by the writer may not have matched it back yet
+            assert imputed.wait_for_all_acked(Duration(seconds=15)), guided_node.log()
             # the nodes subscribe to the images only once their model is loaded
             player = graph.start("bag_player", {
                 "bag": str(BAG), "rate": RATE, "topics": PLAYED, "wait_for_subscribers_s": 30.0,
