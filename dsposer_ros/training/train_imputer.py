@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import time
 from pathlib import Path
 
@@ -43,6 +42,7 @@ from dsposer_ros.training.imputer_model import (
     decompose_uncertainty,
 )
 from dsposer_ros.training.residual_imputer import build_imputer
+from dsposer_ros.training.schedule import lr_at
 
 CKPT_NAME = "ckpt.pt"
 NORM_SAMPLE = 8192  # augmented windows the normalisation and the prior are fitted on
@@ -145,23 +145,6 @@ def evaluate(model: nn.Module, data: Batch, norm: Normalisation, batch: int = 25
     return {"invisible_pos_err_cm": 100 * err_sum / n, "cover2_total": cover2 / (3 * n),
             "nll_pos": nll_sum / n, "invisible_frames": n_inv,
             "visible_pos_err_cm": 100 * vis_err / max(n_vis, 1)}
-
-
-def lr_at(step: int, args: argparse.Namespace, elapsed_s: float = 0.0,
-          origin: tuple[int, float] = (0, 0.0)) -> float:
-    """Linear warm-up, then cosine to 5% of --lr; progress is the larger of the step fraction
-    and, with --max-minutes, the time fraction, so a time-capped run still anneals.
-
-    origin (step, elapsed_s) is where the schedule starts: (0, 0) unless --restart-schedule
-    resumed a checkpoint, whose step and training time it then is."""
-    step, elapsed_s = step - origin[0], elapsed_s - origin[1]
-    if step < args.warmup:
-        return args.lr * (step + 1) / args.warmup
-    p = (step - args.warmup) / max(1, args.steps - origin[0] - args.warmup)
-    if args.max_minutes:
-        p = max(p, elapsed_s / (60 * args.max_minutes))
-    p = min(1.0, p)
-    return args.lr * (0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * p)))
 
 
 def build_parser() -> argparse.ArgumentParser:

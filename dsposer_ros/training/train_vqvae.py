@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import time
 from pathlib import Path
 
@@ -41,6 +40,7 @@ from dsposer_ros.training.distributed import (
     unwrap,
     wrap_model,
 )
+from dsposer_ros.training.schedule import lr_at
 
 CKPT_NAME = "ckpt.pt"
 MIN_STD = 0.01  # floor of the normalisation std (some dims are constant, e.g. upper_chest)
@@ -93,22 +93,6 @@ def evaluate(model: BodyVQVAE, data: TakeFrames, batch: int = 512) -> dict[str, 
         "val_codes_used": int((counts > 0).sum()),
         "val_perplexity": float(torch.exp(-(p * torch.log(p + 1e-10)).sum())),
     }
-
-
-def lr_at(
-    step: int, args: argparse.Namespace, elapsed_s: float, origin: tuple[int, float] = (0, 0.0)
-) -> float:
-    """Linear warm-up, then cosine to 5% of --lr; progress is the larger of the step fraction
-    and, with --max-minutes, the time fraction, so a time-capped run still anneals. Steps and
-    time count from origin (step, elapsed seconds): where the schedule began (see
-    --resume-schedule)."""
-    step, elapsed_s = step - origin[0], elapsed_s - origin[1]
-    if step < args.warmup:
-        return args.lr * (step + 1) / args.warmup
-    p = (step - args.warmup) / max(1, args.steps - origin[0] - args.warmup)
-    if args.max_minutes:
-        p = max(p, elapsed_s / (60 * args.max_minutes))
-    return args.lr * (0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * min(1.0, p))))
 
 
 def schedule_origin(ckpt: dict | None, mode: str, step: int, elapsed_s: float) -> tuple[int, float]:
