@@ -1,0 +1,120 @@
+"""The body generator's run-time interface (numpy + onnxruntime, no torch): what the node, the
+evaluation and the benchmark call, whatever model sits behind it.
+
+    gen = load_body_generator("models/body_generator")      # kind read from its JSON
+    out = gen.generate(head, imputed, offsets_m, rng)       # one call per batch of windows
+    out.joints_m, out.rotations, out.position_std_m         # world frame, every frame of the window
+
+A generator turns a batch of windows - head features (B, T, 18) in the world frame, the imputer's
+output for them (inference.imputer.ImputedHands, batched (B, T, 2, D)) and the wearer's bone
+offsets (B, 22, 3) - into body vectors (data.body_repr) for S samples, and assemble_bodies maps
+those back to the world: the samples' 6D rotations are averaged (and re-orthonormalised by
+rot6d_to_matrix), FK of that mean gives the published skeleton, and the spread of the samples'
+own joint positions around it gives position_std_m.
+
+Continuity between windows: ``context`` is whatever the previous call returned in
+GeneratedBodies.context, with ``shift`` the number of frames the window has moved since. A
+generator that can reuse it (the diffusion model keeps the codes of frames it already generated)
+does; others ignore it.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Final, Protocol
+
+import numpy as np
+
+from dsposer_ros import skeleton
+from dsposer_ros.data.body_repr import BODY_DIM, HEAD_POSITION, decode_body
+from dsposer_ros.errors import ModelError
+from dsposer_ros.inference.hand_window import canonical_frame
+from dsposer_ros.inference.imputer import ImputedHands
+
+GENERATOR_JSON: Final = "body_generator.json"
+
+
+@dataclass(frozen=True)
+class GeneratedBodies:
+    """Bodies of B windows of T frames, world frame.
+
+    joints_m (B, T, 22, 3), rotations (B, T, 22, 3, 3) global joint orientations,
+    position_std_m (B, T, 22) RMS distance of the samples' joints from joints_m (0 for one
+    sample), body (B, T, 132) the mean body vector, num_samples S, context: see module docstring.
+    """
+
+    joints_m: np.ndarray
+    rotations: np.ndarray
+    position_std_m: np.ndarray
+    body: np.ndarray
+    num_samples: int
+    context: Any = None
+
+
+class BodyWindowGenerator(Protocol):
+    """What every generator backend provides."""
+
+    window: int
+    kind: str
+    meta: dict
+
+    def generate(
+        self,
+        head: np.ndarray,
+        imputed: ImputedHands,
+        offsets_m: np.ndarray,
+        rng: np.random.Generator | None = None,
+        context: Any = None,
+        shift: int = 0,
+    ) -> GeneratedBodies: ...
+
+
+def assemble_bodies(
+    samples: np.ndarray, offsets_m: np.ndarray, head: np.ndarray, context: Any = None
+) -> GeneratedBodies:
+    """Body-vector samples (S, B, T, 132) of windows with head (B, T, 18) -> world bodies."""
+    if samples.ndim != 4 or samples.shape[-1] != BODY_DIM:
+        raise ModelError(f"expected body samples (S, B, T, {BODY_DIM}), got {samples.shape}")
+    head = np.asarray(head, dtype=np.float64)
+    frame = canonical_frame(head)
+    head_m = head[..., HEAD_POSITION]
+    mean = samples.mean(axis=0)
+    joints, rot = decode_body(mean, offsets_m, frame, head_m)
+    if samples.shape[0] > 1:
+        each, _ = decode_body(samples, offsets_m[None], frame, head_m[None])
+        std = np.sqrt(((each - joints[None]) ** 2).sum(-1).mean(0))
+    else:
+        std = np.zeros(joints.shape[:-1])
+    return GeneratedBodies(joints, rot, std, mean.astype(np.float32), samples.shape[0], context)
+
+
+def default_offsets(meta: dict) -> np.ndarray:
+    """The training skeleton's bone offsets (22, 3) m stored with a generator."""
+    try:
+        off = np.asarray(meta["default_offsets_m"], dtype=np.float64)
+    except (KeyError, TypeError, ValueError) as err:
+        raise ModelError(f"generator config has no usable default_offsets_m: {err}") from err
+    if off.shape != (skeleton.NUM_JOINTS, 3):
+        raise ModelError(f"default_offsets_m must be (22, 3), got {off.shape}")
+    return off
+
+
+def load_body_generator(path: str | Path, threads: int = 2, **options: Any) -> BodyWindowGenerator:
+    """The generator in directory ``path``; its JSON's ``kind`` picks the backend."""
+    path = Path(path)
+    try:
+        meta = json.loads((path / GENERATOR_JSON).read_text())
+        kind = str(meta["kind"])
+    except (OSError, ValueError, KeyError) as err:
+        raise ModelError(f"{path}: cannot read {GENERATOR_JSON}: {err}") from err
+    if kind == "diffusion":
+        from dsposer_ros.inference.diffusion_generator import DiffusionBodyGenerator
+
+        return DiffusionBodyGenerator(path, meta, threads=threads, **options)
+    if kind == "regression":
+        from dsposer_ros.inference.regression_generator import RegressionBodyGenerator
+
+        return RegressionBodyGenerator(path, meta, threads=threads, **options)
+    raise ModelError(f"{path}: unknown generator kind {kind!r} (expected diffusion or regression)")
