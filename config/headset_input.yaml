@@ -1,0 +1,16 @@
+# headset_input: a headset driver's poses -> /hmd/pose and /hands/device in REP 103.
+# Run `dsposer check-input --topic <driver head topic>` first: it tells which convention it is.
+headset_input:
+  ros__parameters:
+    convention: rep103          # rep103, openxr, steamvr or unity
+    head_input_topic: /headset/head
+    left_hand_topic: ""         # PoseStamped of each hand; empty: no hands
+    right_hand_topic: ""
+    head_output_topic: /hmd/pose
+    hands_output_topic: /hands/device
+    world_frame: world
+    hand_tolerance_s: 0.05
+    hand_wait_s: 0.1
+    calibration_s: 3.0          # stand still this long at the start (0: trust the tracking space)
+    wearer_head_height_m: 1.6   # used when the tracking space has no floor (OpenXR LOCAL)
+    align_forward: false
