@@ -30,6 +30,8 @@ DELEGATED = {
     "bench-detection": ("dsposer_ros.detection.bench", "time hand detection per frame"),
     "bench-replay": ("dsposer_ros.evaluation.bench_replay", "time a max-rate replay (graph)"),
     "data-stats": ("dsposer_ros.data.stats", "visibility statistics of the motion data"),
+    "dds-profile": ("dsposer_ros.dds_profiles",
+                    "Fast DDS profile for a graph across hosts (peers, discovery server)"),
     "check-input": ("dsposer_ros.ros.check_input",
                     "listen to a headset stream: rates, up axis, heights, likely convention"),
     "make-bags": ("dsposer_ros.bags.converters.make_bundled", "rebuild the bundled bags"),

@@ -1,0 +1,122 @@
+"""The graph split across two hosts: two network namespaces joined by a veth pair that the test
+makes (nothing else is reachable), each side with a profile from `dsposer dds-profile`.
+
+Host A (the headset's) publishes head poses and hand observations and runs the imputation node;
+host B (a server) receives the imputed trajectories. Once with unicast discovery between the two
+peers, once through a Fast DDS discovery server on host B (networks without multicast).
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+from helpers.netns import netns_refusal, two_hosts
+
+from dsposer_ros.dds_profiles import client_profile, peers_profile, server_profile
+from dsposer_ros.resources import find_resource
+
+REFUSAL = netns_refusal()
+pytestmark = pytest.mark.skipif(REFUSAL is not None, reason=REFUSAL or "")
+
+HEADSET = textwrap.dedent(
+    """
+    import time, numpy as np, rclpy
+    from geometry_msgs.msg import PoseStamped
+    from dsposer_msgs.msg import HandObservations, HandObservation
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from dsposer_ros.ros.conversions import hand_observation, numpy_to_pose, to_stamp
+    rclpy.init()
+    node = rclpy.create_node("headset_probe")
+    qos = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
+    heads = node.create_publisher(PoseStamped, "/hmd/pose", qos)
+    hands = node.create_publisher(HandObservations, "/hands/observations", qos)
+    deadline = time.monotonic() + 40
+    while time.monotonic() < deadline and not (
+        heads.get_subscription_count() and hands.get_subscription_count()):
+        rclpy.spin_once(node, timeout_sec=0.1)
+    time.sleep(0.5)
+    for i in range(80):
+        stamp = to_stamp(1_700_000_000_000_000_000 + i * 33_333_333)
+        h = PoseStamped(); h.header.stamp = stamp; h.header.frame_id = "world"
+        h.pose = numpy_to_pose(np.array([0.5 + 0.01 * i, 0.0, 1.6]))
+        o = HandObservations(); o.header = h.header
+        q = np.array([0.0, 0.0, 0.0, 1.0])
+        o.left = hand_observation(i % 10 < 3, np.array([0.8, 0.2, 1.1]), q, source=3)
+        o.right = hand_observation(i % 7 == 0, np.array([0.8, -0.2, 1.1]), q, source=3)
+        heads.publish(h); hands.publish(o)
+        rclpy.spin_once(node, timeout_sec=0.01)
+    heads.wait_for_all_acked(rclpy.duration.Duration(seconds=10))
+    hands.wait_for_all_acked(rclpy.duration.Duration(seconds=10))
+    time.sleep(3)
+    """
+)
+SERVER = textwrap.dedent(
+    """
+    import sys, time, rclpy
+    from dsposer_msgs.msg import ImputedHandTrajectory
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    rclpy.init()
+    node = rclpy.create_node("server_probe")
+    got = []
+    node.create_subscription(ImputedHandTrajectory, "/hands/imputed", got.append,
+                             QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE))
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and len(got) < 3:
+        rclpy.spin_once(node, timeout_sec=0.1)
+    print("windows", len(got), [len(m.stamps) for m in got], flush=True)
+    sys.exit(0 if len(got) >= 3 else 1)
+    """
+)
+
+
+def _env(profile: Path) -> dict[str, str]:
+    env = dict(os.environ)
+    env["DSPOSER_DDS_PROFILE"] = str(profile)
+    from dsposer_ros.dds import apply_dds_environment
+
+    return dict(apply_dds_environment(env))
+
+
+@pytest.mark.parametrize("discovery", ["peers", "server"])
+def test_imputed_hands_cross_to_the_other_host(tmp_path: Path, discovery: str) -> None:
+    (tmp_path / "headset.py").write_text(HEADSET)
+    (tmp_path / "server.py").write_text(SERVER)
+    with two_hosts() as hosts:
+        a, b = hosts.addresses
+        if discovery == "peers":
+            profiles = (peers_profile(a, [b]), peers_profile(b, [a]))
+        else:
+            profiles = (client_profile(a, b), server_profile(b))
+        paths = []
+        for name, text in zip(("a.xml", "b.xml"), profiles, strict=True):
+            paths.append(tmp_path / name)
+            paths[-1].write_text(text)
+        env_a, env_b = _env(paths[0]), _env(paths[1])
+        model = str(find_resource("models/hand_imputer"))
+        python = sys.executable
+        # host B first: with a discovery server, it is the server
+        server = subprocess.Popen(hosts.command(1, [python, str(tmp_path / "server.py")]),
+                                  env=env_b, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                  text=True)  # fmt: skip
+        imputation = subprocess.Popen(
+            hosts.command(0, [python, "-m", "dsposer_ros.nodes.imputation", "--ros-args",
+                              "-p", f"model_dir:={model}"]),
+            env=env_a, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        )  # fmt: skip
+        headset = subprocess.Popen(hosts.command(0, [python, str(tmp_path / "headset.py")]),
+                                   env=env_a, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                   text=True)  # fmt: skip
+        try:
+            out, _ = server.communicate(timeout=90)
+        finally:
+            for p in (headset, imputation, server):
+                p.terminate()
+            logs = {n: p.communicate(timeout=20)[0] for n, p in
+                    (("imputation", imputation), ("headset", headset))}  # fmt: skip
+    assert server.returncode == 0, (out, logs)
+    assert "windows" in out and "[20, 40" in out, out
