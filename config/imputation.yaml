@@ -13,6 +13,7 @@
                                   # hands come for this long (steady time) are they released unseen
     max_gap_s: 0.5                # longer gaps in the head stream reset the window
     threads: 2
+    execution_provider: cpu       # cuda / tensorrt need onnxruntime-gpu; a missing one falls back to the CPU
     head_topic: /hmd/pose
     hands_topic: /hands/observations
     output_topic: /hands/imputed

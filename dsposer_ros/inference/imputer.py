@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -31,6 +32,7 @@ from dsposer_ros.inference.hand_window import (
     prepare_model_inputs,
     restore_outputs,
 )
+from dsposer_ros.inference.providers import create_session
 
 ONNX_NAME = "hand_imputer.onnx"
 JSON_NAME = "hand_imputer.json"
@@ -65,9 +67,8 @@ class ImputedHands:
 class HandTrajectoryImputer:
     """The M-member uncertainty-aware MAE as one onnxruntime session."""
 
-    def __init__(self, onnx_path: Path, meta: dict, threads: int = 2) -> None:
-        import onnxruntime as ort
-
+    def __init__(self, onnx_path: Path, meta: dict, threads: int = 2, provider: str = "cpu",
+                 on_note: Callable[[str], None] | None = None) -> None:
         self.meta = meta
         try:
             self.window = int(meta["window"])
@@ -97,14 +98,7 @@ class HandTrajectoryImputer:
                              f"{hand_dim(self.hand_representation)} dims, metadata says "
                              f"{self.hand_dimensions}")
         self.dimension_names = HAND_DIMENSION_NAMES[self.hand_representation]
-        opts = ort.SessionOptions()
-        opts.intra_op_num_threads = threads
-        opts.inter_op_num_threads = 1
-        try:
-            self.session = ort.InferenceSession(str(onnx_path), opts,
-                                                providers=["CPUExecutionProvider"])
-        except Exception as err:  # onnxruntime raises its own exception types
-            raise ModelError(f"{onnx_path}: cannot load ONNX model ({err})") from err
+        self.session = create_session(onnx_path, threads, provider, on_note)
         self._check_graph(onnx_path)
 
     def _check_graph(self, onnx_path: Path) -> None:
@@ -137,7 +131,8 @@ class HandTrajectoryImputer:
         del outputs
 
     @classmethod
-    def from_directory(cls, path: str | Path, threads: int = 2, verify_hash: bool = True
+    def from_directory(cls, path: str | Path, threads: int = 2, verify_hash: bool = True,
+                       provider: str = "cpu", on_note: Callable[[str], None] | None = None
                        ) -> HandTrajectoryImputer:
         """Load DIR/hand_imputer.onnx + DIR/hand_imputer.json (written by export_imputer)."""
         path = Path(path)
@@ -154,7 +149,7 @@ class HandTrajectoryImputer:
             if digest != meta["onnx_sha256"]:
                 raise ModelError(f"{onnx_path}: sha256 does not match {json_path.name}; the "
                                  "two files come from different exports")
-        return cls(onnx_path, meta, threads)
+        return cls(onnx_path, meta, threads, provider, on_note)
 
     # -- inference -------------------------------------------------------------------------
 

@@ -83,6 +83,11 @@ class ImputationNode(AutostartLifecycleNode):
             min_value=0.0,
         )
         self.threads = declare(self, "threads", 2, "onnxruntime intra-op threads.", min_value=1)
+        self.execution_provider = declare(
+            self, "execution_provider", "cpu",
+            "onnxruntime provider: cpu, cuda, tensorrt, openvino, ...; one this onnxruntime "
+            "lacks falls back to the CPU (logged, and on /diagnostics).",
+        )  # fmt: skip
         self.head_topic = declare(self, "head_topic", "/hmd/pose", "Head pose input.")
         self.hands_topic = declare(self, "hands_topic", "/hands/observations", "Hands input.")
         self.output_topic = declare(self, "output_topic", "/hands/imputed", "Imputed output.")
@@ -90,12 +95,19 @@ class ImputationNode(AutostartLifecycleNode):
         self.diagnostics.latency_reference_topic = self.head_topic
         self.exit_code = 0
 
+    def _provider_note(self, text: str) -> None:
+        self.get_logger().warning(text)
+        self.diagnostics.set_value("execution provider", text)
+
     # -- lifecycle -------------------------------------------------------------------------
 
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         try:
             path = Path(self.model_dir) if self.model_dir else find_resource(f"models/{self.model}")
-            self.imputer = HandTrajectoryImputer.from_directory(path, threads=self.threads)
+            self.imputer = HandTrajectoryImputer.from_directory(
+                path, threads=self.threads, provider=self.execution_provider,
+                on_note=self._provider_note,
+            )  # fmt: skip
         except DsposerError as err:
             self.diagnostics.error(f"cannot load the imputation model: {err}")
             return TransitionCallbackReturn.FAILURE

@@ -148,3 +148,24 @@ def test_missing_model_reports_and_keeps_serving(tmp_path, rclpy_context) -> Non
     assert "no_model_here" in errors[-1].message and "missing" in errors[-1].message
     assert "Traceback" not in node.log()
     assert node.log().count("cannot load the imputation model") >= 2
+
+
+def test_an_execution_provider_this_machine_lacks_falls_back_to_the_cpu(
+    tmp_path, rclpy_context, model_dir
+) -> None:
+    probe = Probe(rclpy_context)
+    diags = probe.collect(DiagnosticArray, "/diagnostics")
+
+    def note() -> str:
+        found = [
+            values(s).get("execution provider", "") for s in diagnostics_of(diags, "/imputation")
+        ]
+        return next((v for v in reversed(found) if v), "")
+
+    with ProcessGraph(tmp_path / "logs") as graph:
+        params = {"model_dir": str(model_dir), "execution_provider": "tensorrt"}
+        node = graph.start("imputation", params)
+        assert probe.spin_until(lambda: bool(note()), 20), node.log()
+        assert node.popen.poll() is None
+    assert "tensorrt" in note() and "using the CPU" in note()
+    assert "using the CPU" in node.log() and "active" in node.log()
