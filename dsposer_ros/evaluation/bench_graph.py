@@ -1,0 +1,277 @@
+"""Latency of the live graph, head pose to body (a benchmark, not a test).
+
+    python -m dsposer_ros.evaluation.bench_graph [--head-hz 30 60] [--bag BAG] [--out DIR]
+
+For each head rate: a bundled bag's head poses resampled to that rate (positions interpolated,
+orientations slerped; hands stay at 30 Hz) are replayed at 1x through the whole graph in live
+mode (config/live.yaml: a window per model frame), each node its own process, as `dsposer up`
+starts them. This process listens best effort to /clock, /hmd/pose and /body/pose and measures,
+for every body, the time from the moment the bag clock reached its head pose's stamp to its
+arrival here (steady clock); whether a body came for every head pose; the CPU each node used
+(/proc, user + system) over the replay; the drops the nodes count on /diagnostics. Prints a
+summary and a JSON line last, and writes the JSON to --out. Targets (issue 11): a body for every
+head pose at 60 Hz, p95 <= 50 ms, p99 <= 80 ms; the whole graph under 1.5 cores at 30 Hz.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dsposer_ros.geometry import matrix_to_quat, quat_to_matrix
+from dsposer_ros.resources import find_resource
+
+DEFAULT_BAG = "bags/bandai_demo_hands"
+PLAYED = ("/hmd/pose", "/ground_truth/hands")
+_TICKS = os.sysconf("SC_CLK_TCK")
+
+
+def _slerp(q0: np.ndarray, q1: np.ndarray, t: float) -> np.ndarray:
+    if float(np.dot(q0, q1)) < 0:
+        q1 = -q1
+    r0, r1 = quat_to_matrix(q0), quat_to_matrix(q1)
+    rel = r0.T @ r1
+    angle = np.arccos(np.clip((np.trace(rel) - 1) / 2, -1.0, 1.0))
+    if angle < 1e-9:
+        return q0
+    axis = np.array([rel[2, 1] - rel[1, 2], rel[0, 2] - rel[2, 0], rel[1, 0] - rel[0, 1]])
+    axis /= 2 * np.sin(angle)
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    a = angle * t
+    step = np.eye(3) + np.sin(a) * k + (1 - np.cos(a)) * (k @ k)
+    return matrix_to_quat(r0 @ step)
+
+
+def resample_bag(source: Path, target: Path, head_hz: float) -> int:
+    """Copy the played topics of `source`, /hmd/pose resampled to head_hz; returns head poses."""
+    from geometry_msgs.msg import PoseStamped
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    from dsposer_ros.bags.io import BagReader
+    from dsposer_ros.bags.writer import BagWriter
+
+    heads: list[tuple[int, Any]] = []
+    others: list[tuple[str, str, int, bytes]] = []
+    with BagReader(source) as reader:
+        for m in reader.messages(PLAYED):
+            if m.topic == "/hmd/pose":
+                heads.append((m.log_time_ns, deserialize_message(m.data, PoseStamped)))
+            else:
+                others.append((m.topic, m.msgtype, m.log_time_ns, m.data))
+    stamps = np.array([h[1].header.stamp.sec * 10**9 + h[1].header.stamp.nanosec for h in heads])
+    grid = np.arange(stamps[0], stamps[-1], round(1e9 / head_hz))
+    out: list[tuple[str, str, int, bytes]] = list(others)
+    period = float(np.median(np.diff(stamps)))
+    if abs(1e9 / period - head_hz) < 0.5:  # the bag's own rate: its poses as they are
+        grid = np.zeros(0, dtype=np.int64)
+        out += [("/hmd/pose", "geometry_msgs/msg/PoseStamped", log, serialize_message(msg))
+                for log, msg in heads]  # fmt: skip
+    played = len(out) - len(others)
+    for t in grid:
+        i = min(int(np.searchsorted(stamps, t, side="right")) - 1, len(stamps) - 2)
+        if stamps[i + 1] - stamps[i] > 2 * period:
+            continue  # a gap between takes stays a gap
+        played += 1
+        a, b = heads[i][1], heads[i + 1][1]
+        w = (t - stamps[i]) / max(stamps[i + 1] - stamps[i], 1)
+        msg = PoseStamped()
+        msg.header.frame_id = a.header.frame_id
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(t), 10**9)
+        pa, pb = a.pose.position, b.pose.position
+        msg.pose.position.x = pa.x + w * (pb.x - pa.x)
+        msg.pose.position.y = pa.y + w * (pb.y - pa.y)
+        msg.pose.position.z = pa.z + w * (pb.z - pa.z)
+        qa, qb = ([o.x, o.y, o.z, o.w] for o in (a.pose.orientation, b.pose.orientation))
+        q = _slerp(np.array(qa), np.array(qb), float(w))
+        o = msg.pose.orientation
+        o.x, o.y, o.z, o.w = (float(v) for v in q)
+        log = heads[0][0] + int(t - stamps[0])
+        out.append(("/hmd/pose", "geometry_msgs/msg/PoseStamped", log, serialize_message(msg)))
+    out.sort(key=lambda x: x[2])
+    with BagWriter(target, overwrite=True) as writer:
+        for topic, msgtype in dict.fromkeys((t, m) for t, m, _, _ in out):
+            writer.add_topic(topic, msgtype)
+        for topic, _, log, data in out:
+            writer.write_raw(topic, data, log)
+    return played
+
+
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU seconds of a process so far (0 once it is gone)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / _TICKS
+
+
+class BodyWatch:
+    """This process on the graph: /clock, head poses and bodies, raw (no deserialisation)."""
+
+    def __init__(self) -> None:
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from rosgraph_msgs.msg import Clock
+
+        from dsposer_ros.monitor import ClockTrack
+        from dsposer_ros.ros.monitor_node import header_stamp_ns
+        from dsposer_ros.ros.msg_types import message_class
+
+        self.clock = ClockTrack(keep=200_000)
+        self.heads: list[int] = []
+        self.bodies: list[tuple[int, float]] = []  # (head stamp, arrival steady s)
+        self.latency_s: list[float] = []
+        self.status: dict[str, dict[str, str]] = {}
+        self._context = Context()
+        rclpy.init(context=self._context)
+        self.node = rclpy.create_node(f"bench_graph_{os.getpid()}", context=self._context)
+        qos = QoSProfile(depth=2000, reliability=ReliabilityPolicy.BEST_EFFORT)
+
+        def on_clock(msg: Any) -> None:
+            self.clock.tick(msg.clock.sec * 10**9 + msg.clock.nanosec, time.monotonic())
+
+        def on_body(data: bytes) -> None:
+            now = time.monotonic()
+            stamp = header_stamp_ns(data)
+            if stamp is None:
+                return
+            reached = self.clock.reached(stamp, now)
+            self.bodies.append((stamp, now))
+            if reached is not None:
+                self.latency_s.append(max(now - reached, 0.0))
+
+        def on_diagnostics(msg: Any) -> None:
+            for s in msg.status:
+                self.status[s.name] = {kv.key: kv.value for kv in s.values}
+
+        self.node.create_subscription(Clock, "/clock", on_clock, qos)
+        self.node.create_subscription(
+            message_class("geometry_msgs/msg/PoseStamped"), "/hmd/pose",
+            lambda d: self.heads.append(header_stamp_ns(d) or 0), qos, raw=True,
+        )  # fmt: skip
+        self.node.create_subscription(
+            message_class("dsposer_msgs/msg/BodyPose"), "/body/pose", on_body, qos, raw=True
+        )
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, qos)
+        self._executor = SingleThreadedExecutor(context=self._context)
+        self._executor.add_node(self.node)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        while not self._stop.is_set():
+            self._executor.spin_once(timeout_sec=0.02)
+
+    def close(self) -> None:
+        import rclpy
+
+        self._stop.set()
+        self._thread.join()
+        self._executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self._context)
+
+
+def _percentiles_ms(values: list[float]) -> dict[str, float]:
+    if not values:
+        return {"p50": float("nan"), "p95": float("nan"), "p99": float("nan"), "max": float("nan")}
+    v = np.asarray(values) * 1e3
+    return {k: float(np.percentile(v, q)) for k, q in (("p50", 50), ("p95", 95), ("p99", 99))} | {
+        "max": float(v.max())
+    }
+
+
+def bench_rate(bag: Path, head_hz: float, out_dir: Path) -> dict[str, Any]:
+    from dsposer_ros.dds import apply_dds_environment
+    from dsposer_ros.graph import GraphOptions, plan
+    from dsposer_ros.launching import ProcessGraph, node_command, wait_until
+
+    apply_dds_environment()
+    played = out_dir / f"bag_{head_hz:g}hz"
+    n_heads = resample_bag(bag, played, head_hz)
+    live = find_resource("config/live.yaml")
+    nodes = plan(GraphOptions(bag=str(played), rate=1.0, mode="simulated_fov",
+                              params_file=str(live)))  # fmt: skip
+    watch = BodyWatch()
+    graph = ProcessGraph(out_dir / f"logs_{head_hz:g}hz")
+    load_before = os.getloadavg()
+    try:
+        procs = {n.name: graph.start_command(n.name, node_command(n)) for n in nodes}
+        player = procs["bag_player"]
+        if not wait_until(lambda: bool(watch.heads), 60):
+            raise SystemExit(f"bench-graph: no head pose within 60 s; logs in {graph.log_dir}")
+        cpu0 = {k: cpu_seconds(p.pid) for k, p in procs.items()}
+        t0 = time.monotonic()
+        graph.wait(player, timeout_s=600)
+        wall = time.monotonic() - t0
+        cpu1 = {k: cpu_seconds(p.pid) for k, p in procs.items() if k != "bag_player"}
+        wait_until(lambda: len(watch.bodies) >= len(watch.heads), 5)
+    finally:
+        for proc in reversed(graph.processes):
+            graph.stop(proc, timeout_s=20)
+        watch.close()
+    cpu = {k: (cpu1[k] - cpu0[k]) / wall for k in cpu1}
+    heads = set(watch.heads)
+    bodies = {s for s, _ in watch.bodies}
+    drops = {
+        name: {k: v for k, v in values.items() if k.startswith(("dropped", "drop"))}
+        for name, values in watch.status.items()
+    }
+    return {
+        "head_hz": head_hz,
+        "bag": str(bag),
+        "head_poses_played": n_heads,
+        "head_poses_heard": len(heads),
+        "bodies_heard": len(watch.bodies),
+        "head_poses_with_a_body": len(heads & bodies),
+        "body_for_every_head_pose": bool(heads) and heads <= bodies,
+        "latency_ms": _percentiles_ms(watch.latency_s),
+        "cpu_cores_per_node": {k: round(v, 3) for k, v in cpu.items()},
+        "cpu_cores_graph": round(sum(cpu.values()), 3),
+        "replay_wall_s": round(wall, 2),
+        "drops": {k: v for k, v in drops.items() if v},
+        "cpu_count": os.cpu_count(),
+        "load_avg_before": [round(x, 2) for x in load_before],
+        "load_avg_after": [round(x, 2) for x in os.getloadavg()],
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description="Head pose -> body latency of the live graph.")
+    p.add_argument("--bag", type=Path, default=None, help=f"default: the bundled {DEFAULT_BAG}")
+    p.add_argument("--head-hz", type=float, nargs="+", default=[30.0, 60.0])
+    p.add_argument("--out", type=Path, default=Path("out/bench_graph"))
+    args = p.parse_args(argv)
+    bag = args.bag or find_resource(DEFAULT_BAG)
+    args.out.mkdir(parents=True, exist_ok=True)
+    runs = [bench_rate(bag, hz, args.out) for hz in args.head_hz]
+    for r in runs:
+        lat = r["latency_ms"]
+        print(
+            f"{r['head_hz']:g} Hz head: {r['bodies_heard']} bodies for {r['head_poses_heard']} "
+            f"head poses (every one: {r['body_for_every_head_pose']}); latency p50 / p95 / p99 "
+            f"{lat['p50']:.1f} / {lat['p95']:.1f} / {lat['p99']:.1f} ms; graph "
+            f"{r['cpu_cores_graph']:.2f} cores {r['cpu_cores_per_node']}; load "
+            f"{r['load_avg_before'][0]:.1f}"
+        )
+    report = {"benchmark": "bench_graph", "runs": runs}
+    path = args.out / "bench_graph.json"
+    path.write_text(json.dumps(report, indent=1) + "\n")
+    print(f"wrote {path}")
+    print(json.dumps(report))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
