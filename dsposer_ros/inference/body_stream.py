@@ -1,0 +1,317 @@
+"""Streaming bodies for the body generator node: head poses + imputed windows -> one body for
+every head pose (numpy only, no rclpy; stamps are integer nanoseconds).
+
+The imputer's windows are made of head-pose stamps (its frames at the model's 30 fps are chosen
+head poses), published every stride frames (20 offline, 1 live). For each window:
+
+1. It waits until the head stream has reached its newest stamp (the two topics may arrive in
+   either order); the head poses of its stamps give the head features as the imputer computed
+   them (inference/body_window.py). A window whose head poses are missing is dropped.
+2. The generator makes the bodies of its frames, given the previous window's context and the
+   number of frames the window moved since (its `shift`); with `blend_frames` the disagreement at
+   the border with what was already published is faded out (body_window.blend_border).
+3. Every head pose not yet answered whose stamp is covered by the window, i.e. up to half a model
+   period past its newest frame, gets the body of the nearest frame (the earlier on a tie),
+   *carried with the head*: moved so that the head joint sits on this head pose (rotations and
+   spread as the frame's). A head pose that arrives later and is still covered is answered at
+   once from the newest window. At 60 or 90 Hz that is one body per head pose from 30 fps
+   models; offline, bodies come in groups of a stride; live (stride 1) one per frame.
+
+Head poses no window will cover (those between the imputer's last window and a gap where it
+resets, or before the first window) are dropped when a window passes them. A time jump back
+(bag loop, clock reset) resets everything. Every drop is a reason in the returned events, never
+an exception: the node keeps serving.
+
+Border jumps: the largest joint displacement between consecutive published bodies of
+consecutive model frames is kept apart for transitions between windows ("border") and within one
+("inside"), so the continuity between windows is measured on the stream itself.
+"""
+
+from __future__ import annotations
+
+import bisect
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from dsposer_ros import skeleton
+from dsposer_ros.errors import DsposerError
+from dsposer_ros.inference.body_generator import BodyWindowGenerator
+from dsposer_ros.inference.body_window import (
+    WindowBodies,
+    blend_border,
+    generate_window,
+    window_head_features,
+)
+from dsposer_ros.inference.imputer import ImputedHands
+
+
+@dataclass(frozen=True)
+class HeadPose:
+    stamp_ns: int
+    position: np.ndarray  # (3,) m, world
+    quat_xyzw: np.ndarray  # (4,) unit
+
+
+@dataclass(frozen=True)
+class ImputedWindow:
+    stamps_ns: np.ndarray  # (T,) increasing, each a head pose's stamp
+    hands: ImputedHands  # (T, 2, D)
+
+
+@dataclass(frozen=True)
+class Body:
+    """The body answering the head pose of `stamp_ns`, carried from model frame `frame_ns`."""
+
+    stamp_ns: int
+    joints_m: np.ndarray  # (22, 3) world
+    rotations: np.ndarray  # (22, 3, 3) global
+    position_std_m: np.ndarray  # (22,)
+    num_samples: int
+    frame_ns: int
+    window: int  # serial number of the window it came from
+
+
+@dataclass
+class BodyEvents:
+    bodies: list[Body] = field(default_factory=list)
+    drops: list[str] = field(default_factory=list)
+    resets: list[str] = field(default_factory=list)
+    generation_s: list[float] = field(default_factory=list)  # steady time of each generate()
+
+
+@dataclass
+class _Pending:
+    window: ImputedWindow
+    arrived_s: float
+
+
+@dataclass
+class BodyStream:
+    generator: BodyWindowGenerator
+    offsets_m: np.ndarray  # (22, 3) the wearer's bones
+    frame_rate_hz: float = 30.0
+    blend_frames: int = 0
+    history_s: float = 5.0  # head poses kept for windows still to come
+    max_pending_windows: int = 8
+    max_head_wait_s: float = 1.0  # steady time a window waits for its head poses, once stalled
+    rng: np.random.Generator | None = None
+    clock: Callable[[], float] = time.monotonic
+    _heads: list[HeadPose] = field(default_factory=list, init=False)  # stamp order
+    _stamps: list[int] = field(default_factory=list, init=False)
+    _pending: deque[_Pending] = field(default_factory=deque, init=False)
+    _last: WindowBodies | None = field(default=None, init=False)
+    _window_serial: int = field(default=0, init=False)
+    _published_ns: int | None = field(default=None, init=False)  # newest head pose answered
+    _last_body: Body | None = field(default=None, init=False)
+    _last_head_arrival_s: float = field(default=0.0, init=False)
+    border_jumps_m: deque[float] = field(default_factory=lambda: deque(maxlen=10_000), init=False)
+    inside_jumps_m: deque[float] = field(default_factory=lambda: deque(maxlen=10_000), init=False)
+
+    @property
+    def period_ns(self) -> int:
+        return round(1e9 / self.frame_rate_hz)
+
+    # -- inputs ----------------------------------------------------------------------------
+
+    def add_head(self, pose: HeadPose) -> BodyEvents:
+        events = BodyEvents()
+        self._last_head_arrival_s = self.clock()
+        if self._stamps:
+            newest = self._stamps[-1]
+            if pose.stamp_ns < newest - self.period_ns:
+                self._reset("time jumped backwards (bag loop or clock reset)", events)
+            elif pose.stamp_ns <= newest:
+                events.drops.append("head pose out of order or duplicate")
+                return events
+        self._heads.append(pose)
+        self._stamps.append(pose.stamp_ns)
+        self._trim(events)
+        if self._last is not None and self._covered(pose.stamp_ns, self._last):
+            self._answer(self._last, [pose], events)
+        self._process_ready(events)
+        return events
+
+    def add_window(self, window: ImputedWindow) -> BodyEvents:
+        events = BodyEvents()
+        problem = _window_problem(window)
+        if problem:
+            events.drops.append(problem)
+            return events
+        self._pending.append(_Pending(window, self.clock()))
+        while len(self._pending) > self.max_pending_windows:
+            self._pending.popleft()
+            events.drops.append("burst: windows waiting for their head poses")
+        self._process_ready(events)
+        return events
+
+    def expire(self) -> BodyEvents:
+        """Windows that waited max_head_wait_s while no head pose came: the head stream has
+        stopped short of them; their missing head poses will not come."""
+        events = BodyEvents()
+        now = self.clock()
+        if now - self._last_head_arrival_s < self.max_head_wait_s:
+            return events
+        while self._pending and now - self._pending[0].arrived_s >= self.max_head_wait_s:
+            self._pending.popleft()
+            events.drops.append("window without its head poses (head stream stopped)")
+        return events
+
+    def reset(self) -> None:
+        self._heads.clear()
+        self._stamps.clear()
+        self._pending.clear()
+        self._last = None
+        self._published_ns = None
+        self._last_body = None
+
+    # -- windows ---------------------------------------------------------------------------
+
+    def _process_ready(self, events: BodyEvents) -> None:
+        while self._pending and self._stamps:
+            window = self._pending[0].window
+            if int(window.stamps_ns[-1]) > self._stamps[-1]:
+                return  # its newest head pose has not arrived yet
+            self._pending.popleft()
+            self._process(window, events)
+
+    def _process(self, window: ImputedWindow, events: BodyEvents) -> None:
+        stamps = window.stamps_ns
+        if self._last is not None and stamps[-1] <= self._last.stamps_ns[-1]:
+            events.drops.append("window out of order or duplicate")
+            return
+        poses = [self._pose_at(int(s)) for s in stamps]
+        if any(p is None for p in poses):
+            events.drops.append("window without its head poses")
+            return
+        positions = np.stack([p.position for p in poses])
+        quats = np.stack([p.quat_xyzw for p in poses])
+        prev = self._frame_before(int(stamps[0]))
+        head = window_head_features(
+            positions, quats, *((prev.position, prev.quat_xyzw) if prev else (None, None))
+        )
+        context, shift = None, 0
+        if self._last is not None:
+            index = np.flatnonzero(stamps == self._last.stamps_ns[-1])
+            if index.size:
+                context, shift = self._last.context, len(stamps) - 1 - int(index[0])
+        started = self.clock()
+        try:
+            bodies = generate_window(
+                self.generator, stamps, head, window.hands, self.offsets_m, self.rng, context, shift
+            )
+        except (DsposerError, ValueError) as err:
+            events.drops.append(f"generation failed: {type(err).__name__}")
+            return
+        events.generation_s.append(self.clock() - started)
+        self._window_serial += 1
+        bodies = self._blend(bodies)
+        self._last = bodies
+        self._answer(bodies, self._unanswered(int(bodies.stamps_ns[-1]) + self.period_ns // 2),
+                     events)  # fmt: skip
+
+    def _blend(self, bodies: WindowBodies) -> WindowBodies:
+        last = self._last_body
+        if self.blend_frames <= 0 or last is None:
+            return bodies
+        index = np.flatnonzero(bodies.stamps_ns == last.frame_ns)
+        if not index.size:
+            return bodies
+        return blend_border(bodies, int(index[0]), last.rotations, self.offsets_m,
+                            self.blend_frames)  # fmt: skip
+
+    def _answer(self, bodies: WindowBodies, poses: list[HeadPose], events: BodyEvents) -> None:
+        first_covered = int(bodies.stamps_ns[0]) - self.period_ns // 2
+        # Nearest frame, the earlier on a tie: frame k covers (mid_{k-1}, mid_k].
+        mids = (bodies.stamps_ns[:-1] + bodies.stamps_ns[1:]) // 2
+        for pose in poses:
+            if pose.stamp_ns < first_covered:
+                events.drops.append("head pose no window answered (the imputer reset)")
+                continue
+            k = int(np.searchsorted(mids, pose.stamp_ns, side="left"))
+            shift = pose.position - bodies.joints_m[k, skeleton.HEAD]
+            body = Body(
+                pose.stamp_ns, bodies.joints_m[k] + shift, bodies.rotations[k],
+                bodies.position_std_m[k], bodies.num_samples, int(bodies.stamps_ns[k]),
+                self._window_serial,
+            )  # fmt: skip
+            self._measure(body)
+            events.bodies.append(body)
+            self._published_ns = pose.stamp_ns
+            self._last_body = body
+
+    def _measure(self, body: Body) -> None:
+        last = self._last_body
+        if last is None or not 0 < body.frame_ns - last.frame_ns <= 1.5 * self.period_ns:
+            return
+        jump = float(np.linalg.norm(body.joints_m - last.joints_m, axis=-1).max())
+        (self.border_jumps_m if body.window != last.window else self.inside_jumps_m).append(jump)
+
+    # -- head poses ------------------------------------------------------------------------
+
+    def _covered(self, stamp_ns: int, bodies: WindowBodies) -> bool:
+        new = self._published_ns is None or stamp_ns > self._published_ns
+        return new and stamp_ns <= int(bodies.stamps_ns[-1]) + self.period_ns // 2
+
+    def _unanswered(self, up_to_ns: int) -> list[HeadPose]:
+        lo = (
+            0
+            if self._published_ns is None
+            else bisect.bisect_right(self._stamps, self._published_ns)
+        )
+        hi = bisect.bisect_right(self._stamps, up_to_ns)
+        return self._heads[lo:hi]
+
+    def _pose_at(self, stamp_ns: int) -> HeadPose | None:
+        i = bisect.bisect_left(self._stamps, stamp_ns)
+        return self._heads[i] if i < len(self._stamps) and self._stamps[i] == stamp_ns else None
+
+    def _frame_before(self, stamp_ns: int) -> HeadPose | None:
+        """The imputer's frame before `stamp_ns`, where the previous window shows it: the
+        window's predecessor there (overlapping windows), or its newest frame if it ends
+        about a period before (windows that just touch); None otherwise (after a reset)."""
+        last = self._last
+        if last is None:
+            return None
+        earlier = last.stamps_ns[last.stamps_ns < stamp_ns]
+        if not earlier.size:
+            return None
+        if earlier.size == last.stamps_ns.size and stamp_ns - earlier[-1] > 1.5 * self.period_ns:
+            return None
+        return self._pose_at(int(earlier[-1]))
+
+    def _trim(self, events: BodyEvents) -> None:
+        n = bisect.bisect_left(self._stamps, self._stamps[-1] - int(self.history_s * 1e9))
+        if n == 0:
+            return
+        answered = 0
+        if self._published_ns is not None:
+            answered = bisect.bisect_right(self._stamps, self._published_ns, hi=n)
+        events.drops += ["head pose no window answered within history_s"] * (n - answered)
+        del self._stamps[:n], self._heads[:n]
+
+    def _reset(self, reason: str, events: BodyEvents) -> None:
+        lost = len(self._unanswered(self._stamps[-1])) if self._stamps else 0
+        events.drops += ["head pose unanswered at a jump back in time"] * lost
+        events.drops += ["window pending at a jump back in time"] * len(self._pending)
+        events.resets.append(reason)
+        self.reset()
+
+
+def _window_problem(window: ImputedWindow) -> str:
+    stamps, hands = window.stamps_ns, window.hands
+    if stamps.ndim != 1 or stamps.size == 0:
+        return "malformed window (no stamps)"
+    if np.any(np.diff(stamps) <= 0):
+        return "malformed window (stamps not increasing)"
+    shape = (stamps.size, 2)
+    if hands.mean.shape[:2] != shape or hands.observed.shape != shape:
+        return "malformed window (array sizes)"
+    if not all(np.all(np.isfinite(a)) for a in (hands.mean, hands.aleatoric, hands.epistemic)):
+        return "window not finite"
+    if np.any(hands.aleatoric < 0) or np.any(hands.epistemic < 0):
+        return "window with negative variance"
+    return ""

@@ -1,0 +1,161 @@
+"""BodyStream: one body per head pose, carried between model frames, continuity, bad input."""
+
+from __future__ import annotations
+
+import numpy as np
+from helpers.stand_in_generator import OFFSETS_M, StandInGenerator
+
+from dsposer_ros import skeleton
+from dsposer_ros.inference.body_stream import BodyStream, HeadPose, ImputedWindow
+from dsposer_ros.inference.frame_sync import Frame, SlidingWindow
+from dsposer_ros.inference.imputer import ImputedHands
+from dsposer_ros.signals.tracking import head_signal_from_poses
+
+P = 33_333_333
+BASE = 1_700_000_000_000_000_000
+
+
+def head(i: int, rate_hz: float = 30.0, t0: int = BASE) -> HeadPose:
+    t = i / rate_hz
+    yaw = 0.3 * np.sin(t)
+    quat = np.array([0.0, 0.0, np.sin(yaw / 2), np.cos(yaw / 2)])
+    return HeadPose(t0 + round(i * 1e9 / rate_hz), np.array([0.3 * t, 0.1 * np.sin(t), 1.6]), quat)
+
+
+def window(stamps: list[int], d: int = 9) -> ImputedWindow:
+    t = len(stamps)
+    mean = np.zeros((t, 2, d))
+    return ImputedWindow(
+        np.array(stamps, np.int64),
+        ImputedHands(mean, np.full_like(mean, 1e-3), np.full_like(mean, 1e-4),
+                     np.zeros((t, 2), bool)),
+    )  # fmt: skip
+
+
+def bone_lengths(joints: np.ndarray) -> np.ndarray:
+    parents = np.array(skeleton.PARENTS[1:])
+    return np.linalg.norm(joints[..., 1:, :] - joints[..., parents, :], axis=-1)
+
+
+def run_offline(
+    stream: BodyStream, heads: list[HeadPose], frames: list[int], stride: int = 20, length: int = 40
+) -> list:
+    """Heads in, then an imputer-like window (newest `length` frames) every `stride` frames."""
+    bodies, in_window = [], []
+    frame_set = set(frames)
+    for pose in heads:
+        bodies += stream.add_head(pose).bodies
+        if pose.stamp_ns in frame_set:
+            in_window.append(pose.stamp_ns)
+            if len(in_window) % stride == 0:
+                bodies += stream.add_window(window(in_window[-length:])).bodies
+    return bodies
+
+
+def test_every_head_pose_at_60_hz_gets_a_body_carried_with_the_head() -> None:
+    gen = StandInGenerator()
+    stream = BodyStream(gen, OFFSETS_M)
+    heads = [head(i, 60.0) for i in range(240)]
+    frames = [h.stamp_ns for h in heads[::2]]  # the imputer's 30 fps frames
+    bodies = run_offline(stream, heads, frames)
+    answered = [b.stamp_ns for b in bodies]
+    # every head pose up to the newest window's last frame + half a period, once, in order
+    assert answered == [h.stamp_ns for h in heads]
+    by_stamp = {h.stamp_ns: h for h in heads}
+    for body in bodies:
+        assert np.allclose(body.joints_m[skeleton.HEAD], by_stamp[body.stamp_ns].position)
+        assert np.allclose(bone_lengths(body.joints_m), np.linalg.norm(OFFSETS_M[1:], axis=-1))
+        assert abs(body.stamp_ns - body.frame_ns) <= P // 2 + 1  # ns rounding of 60 Hz
+    # context and shift passed on: windows of 20, then 40 moved by 20 frames
+    assert gen.calls[0][0] is None and gen.calls[1] == (1, 20, (1, 40, 18))
+
+
+def test_head_features_are_the_imputers() -> None:
+    captured = []
+
+    class Capture(StandInGenerator):
+        def generate(self, head, *args, **kwargs):  # type: ignore[override]
+            captured.append(head[0].copy())
+            return super().generate(head, *args, **kwargs)
+
+    stream = BodyStream(Capture(), OFFSETS_M)
+    heads = [head(i) for i in range(80)]
+    sliding = SlidingWindow(40, 20, 9, 10)
+    expected = []
+    for pose in heads:
+        stream.add_head(pose)
+        sliding.push(Frame(pose.stamp_ns, pose.position, pose.quat_xyzw, np.zeros((2, 9)),
+                           np.zeros(2, bool)))  # fmt: skip
+        if sliding.due():
+            stamps, h, *_ = sliding.arrays()
+            expected.append(h)
+            stream.add_window(window(list(stamps)))
+    assert len(captured) == 4
+    assert np.allclose(captured[0][-20:], expected[0], atol=1e-6)  # padded at the front
+    for got, want in zip(captured[1:], expected[1:], strict=True):
+        assert np.allclose(got, want, atol=1e-6)
+    all_rows = head_signal_from_poses(np.stack([p.position for p in heads]),
+                                      np.stack([p.quat_xyzw for p in heads]))  # fmt: skip
+    assert np.allclose(captured[-1], all_rows[40:80], atol=1e-6)
+
+
+def test_blending_removes_the_border_jump() -> None:
+    jumps = {}
+    for frames in (0, 5):
+        stream = BodyStream(StandInGenerator(bend_per_window_rad=0.5), OFFSETS_M,
+                            blend_frames=frames)  # fmt: skip
+        heads = [head(i) for i in range(200)]
+        bodies = run_offline(stream, heads, [h.stamp_ns for h in heads])
+        assert len(bodies) == 200
+        for body in bodies:
+            assert np.allclose(bone_lengths(body.joints_m), np.linalg.norm(OFFSETS_M[1:], axis=-1))
+        jumps[frames] = (max(stream.border_jumps_m), max(stream.inside_jumps_m))
+    assert jumps[0][0] > 0.04  # 0.5 rad of elbow on a 10 cm forearm
+    assert jumps[5][0] < jumps[0][0] / 3
+
+
+def test_windows_before_their_head_poses_wait_for_them() -> None:
+    stream = BodyStream(StandInGenerator(), OFFSETS_M)
+    heads = [head(i) for i in range(20)]
+    assert stream.add_window(window([h.stamp_ns for h in heads])).bodies == []
+    bodies = [b for h in heads for b in stream.add_head(h).bodies]
+    assert [b.stamp_ns for b in bodies] == [h.stamp_ns for h in heads]
+
+
+def test_bad_windows_and_time_jumps_are_dropped_and_survived() -> None:
+    stream = BodyStream(StandInGenerator(), OFFSETS_M)
+    heads = [head(i) for i in range(40)]
+    for h in heads:
+        stream.add_head(h)
+    stamps = [h.stamp_ns for h in heads[:20]]
+    bad = window(stamps)
+    bad.hands.mean[3, 0, 0] = np.nan
+    assert stream.add_window(bad).drops == ["window not finite"]
+    assert stream.add_window(window(stamps[::-1])).drops == [
+        "malformed window (stamps not increasing)"
+    ]
+    missing = window([s + 1000 for s in stamps])
+    assert stream.add_window(missing).drops == ["window without its head poses"]
+    assert len(stream.add_window(window(stamps)).bodies) == 20
+    assert stream.add_window(window(stamps)).drops == ["window out of order or duplicate"]
+    assert stream.add_head(heads[39]).drops == ["head pose out of order or duplicate"]
+    # a bag loop: the unanswered heads are dropped, then the new timeline is served
+    events = stream.add_head(head(0, t0=BASE - 10**10))
+    assert events.resets and events.drops.count("head pose unanswered at a jump back in time") == 20
+    loop = [head(i, t0=BASE - 10**10) for i in range(1, 20)]
+    for h in loop:
+        stream.add_head(h)
+    out = stream.add_window(
+        window([head(0, t0=BASE - 10**10).stamp_ns] + [h.stamp_ns for h in loop])
+    )
+    assert len(out.bodies) == 20
+
+
+def test_head_poses_no_window_covers_are_dropped() -> None:
+    stream = BodyStream(StandInGenerator(), OFFSETS_M)
+    heads = [head(i) for i in range(50)]
+    for h in heads:
+        stream.add_head(h)
+    events = stream.add_window(window([h.stamp_ns for h in heads[30:50]]))
+    assert len(events.bodies) == 20
+    assert events.drops == ["head pose no window answered (the imputer reset)"] * 30
