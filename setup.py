@@ -25,6 +25,7 @@ NODES = {
     "bag_recorder": "dsposer_ros.nodes.bag_recorder:main",
     "hand_detection": "dsposer_ros.nodes.hand_detection:main",
     "imputation": "dsposer_ros.nodes.imputation:main",
+    "body_generator": "dsposer_ros.nodes.body_generator:main",
 }
 
 setup(

@@ -5,7 +5,6 @@ process with a multi-threaded executor), so the two start the same nodes the sam
 
 A node is an entry of NODES: its name, console script, node class (for the one-process run),
 config file `config/<name>.yaml`, the condition that selects it and the parameters a run gives it.
-Adding the body generator is one more entry (and its topic in TOPICS).
 """
 
 from __future__ import annotations
@@ -48,10 +47,11 @@ TOPICS = [
     Topic("/hmd/pose", "geometry_msgs/msg/PoseStamped"),
     Topic("/hands/observations", "dsposer_msgs/msg/HandObservations"),
     Topic("/hands/imputed", "dsposer_msgs/msg/ImputedHandTrajectory"),
+    Topic("/body/pose", "dsposer_msgs/msg/BodyPose"),
 ]
 RECORDED_TOPICS = [
     "/hmd/pose", "/ground_truth/hands", "/ground_truth/body", "/hands/observations",
-    "/hands/imputed", "/diagnostics",
+    "/hands/imputed", "/body/pose", "/body/markers", "/tf", "/diagnostics",
 ]  # fmt: skip
 
 
@@ -117,6 +117,8 @@ NODES = [
               stop_order=10),
     NodeEntry("imputation", "imputation", "dsposer_ros.nodes.imputation:ImputationNode",
               stop_order=20),
+    NodeEntry("body_generator", "body_generator",
+              "dsposer_ros.nodes.body_generator:BodyGeneratorNode", stop_order=30),
     NodeEntry("bag_recorder", "bag_recorder", "dsposer_ros.nodes.bag_recorder:BagRecorder",
               selected=lambda o: bool(o.record), params=_recorder_params, stop_order=90),
 ]  # fmt: skip

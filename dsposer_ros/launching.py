@@ -44,6 +44,21 @@ def executable(name: str) -> str:
     return found
 
 
+def node_program(name: str) -> list[str]:
+    """The command that runs node `name`: its console script, or, where an install predates the
+    node (an editable install made before its console script existed), its module run by this
+    interpreter."""
+    try:
+        return [executable(name)]
+    except DsposerError:
+        from dsposer_ros.graph import NODES
+
+        for entry in NODES:
+            if entry.executable == name:
+                return [sys.executable, "-m", entry.node_class.partition(":")[0]]
+        raise
+
+
 def default_params_file(program: str) -> Path | None:
     """config/<program>.yaml of this package, if there is one."""
     try:
@@ -115,7 +130,7 @@ class ProcessGraph:
         remap: dict[str, str] | None = None,
     ) -> NodeProcess:
         name = name or program
-        cmd = [executable(program), "--ros-args"]
+        cmd = [*node_program(program), "--ros-args"]
         if params_file is None:
             params_file = default_params_file(program)
         if params_file is not None:
@@ -198,7 +213,7 @@ def wait_until(predicate: Any, timeout_s: float, period_s: float = 0.05) -> bool
 def node_command(node: Any) -> list[str]:
     """A graph.PlannedNode as a command line: its config file, then the run's parameter file,
     then the run's parameters (later ones win), remaps and namespace."""
-    cmd = [executable(node.executable), "--ros-args"]
+    cmd = [*node_program(node.executable), "--ros-args"]
     for path in node.params_files:
         cmd += ["--params-file", str(path)]
     for key, value in node.params.items():

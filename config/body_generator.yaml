@@ -1,0 +1,26 @@
+# Body generator node (dsposer_ros/nodes/body_generator.py). Every parameter is declared with a
+# description: `ros2 param describe /body_generator <name>` on a native install.
+/**:
+  ros__parameters:
+    model: body_generator         # bundled: body_generator (discrete diffusion) | body_regressor
+    model_dir: ""                 # a model folder of your own; overrides `model`
+    num_samples: 0                # samples averaged per window; 0 = the model's default
+    steps: 0                      # diffusion sampling steps; 0 = the model's default
+    guidance: ""                  # mean | sample | dropout | embedding; empty = the model's
+    uncertainty: ""               # aleatoric | epistemic | total; empty = the model's
+    seed: 0
+    threads: 1                    # onnxruntime threads (the graph's processes share the cores)
+    world_frame: world
+    body_id: wearer               # BodyPose.body_id; TF frames body_wearer, <joint>_wearer
+    frame_rate_hz: 30.0           # the models' frame rate (the imputer's frames)
+    blend_frames: 5               # fade a new window's disagreement at its border over 5 frames
+    history_s: 5.0                # head poses kept for windows still to come
+    max_head_wait_s: 1.0          # a window waits for its head poses; dropped after 1 s of silence
+    max_pending_windows: 8
+    publish_tf: true              # world -> body_<id> -> pelvis_<id> -> ... on /tf
+    head_topic: /hmd/pose
+    imputed_topic: /hands/imputed
+    output_topic: /body/pose
+    markers_topic: /body/markers
+    autostart: true
+    retry_configure_s: 5.0
