@@ -1,0 +1,311 @@
+"""Train the deterministic body regressor (training/body_regressor.py) on the prebuilt generator
+windows (training/generator_data.py: imputed hands under mixed visibility regimes).
+
+    nice -n 10 python -m dsposer_ros.training.train_regressor \
+        --data out/generator/train.npz --val out/generator/val.npz --out out/regressor \
+        --max-minutes 15
+
+Conditions come from inference.body_condition on the imputed hands, per window one of the
+--guidance modes (default "mean": deterministic), with --head-only-share of the windows given
+no hand at all (head_only_condition), so one model also gives the head-only row. Writes
+DIR/ckpt.pt (self-describing: config, loss weights, training arguments, normalisation in the
+model's buffers, step, optimiser and generator states) and DIR/log.jsonl; re-running with the same
+--out resumes from DIR/ckpt.pt.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from dsposer_ros.inference.body_condition import (
+    GUIDANCE_MODES,
+    UNCERTAINTY_TYPES,
+    condition_features,
+    head_only_condition,
+    select_variance,
+)
+from dsposer_ros.training.body_regressor import BodyRegressor, RegressorConfig
+from dsposer_ros.training.body_vqvae import LossWeights, forward_kinematics, reconstruction_losses
+from dsposer_ros.training.schedule import lr_at
+
+CKPT_NAME = "ckpt.pt"
+KEYS = ("head", "mean", "aleatoric", "epistemic", "body", "offsets")
+COND_STD_FLOOR = 0.05
+BODY_STD_FLOOR = 0.01  # as the VQ-VAE: some 6D dims are constant
+FIXED_ARGS = ("data", "guidance", "embedding_uncertainty", "head_only_share", "seed")
+
+
+def load_windows(path: Path, limit: int | None = None) -> dict[str, np.ndarray]:
+    with np.load(path, allow_pickle=False) as f:
+        return {k: f[k][:limit] for k in KEYS}
+
+
+def window_conditions(
+    data: dict[str, np.ndarray],
+    idx: np.ndarray,
+    modes: tuple[str, ...],
+    head_only_share: float,
+    rng: np.random.Generator,
+    uncertainty: str = "random",
+) -> np.ndarray:
+    """Conditions (len(idx), T, 62) of windows idx: each a random one of `modes`, a share of
+    them head only. uncertainty: the variance type of sampled/embedded modes, or "random"."""
+    head = data["head"][idx]
+    mean = data["mean"][idx]
+    out = np.empty((*head.shape[:-1], 62), dtype=np.float32)
+    choice = rng.integers(0, len(modes), size=len(idx))
+    for m, mode in enumerate(modes):
+        sel = np.flatnonzero(choice == m)
+        if not sel.size:
+            continue
+        kind = UNCERTAINTY_TYPES[rng.integers(0, 3)] if uncertainty == "random" else uncertainty
+        var = select_variance(data["aleatoric"][idx[sel]], data["epistemic"][idx[sel]], kind)
+        out[sel] = condition_features(head[sel], mean[sel], var, mode, rng)
+    blind = rng.uniform(size=len(idx)) < head_only_share
+    if blind.any():
+        out[blind] = head_only_condition(head[blind])
+    return out
+
+
+def fit_normalisation(
+    data: dict[str, np.ndarray], args: argparse.Namespace, n: int = 4096
+) -> tuple[torch.Tensor, ...]:
+    rng = np.random.default_rng(args.seed + 10)
+    idx = rng.choice(len(data["head"]), size=min(n, len(data["head"])), replace=False)
+    cond = window_conditions(data, idx, args.guidance, args.head_only_share, rng)
+    cond = cond.reshape(-1, cond.shape[-1]).astype(np.float64)
+    body = data["body"][idx].reshape(-1, data["body"].shape[-1]).astype(np.float64)
+    return (
+        torch.tensor(cond.mean(0), dtype=torch.float32),
+        torch.tensor(np.maximum(cond.std(0), COND_STD_FLOOR), dtype=torch.float32),
+        torch.tensor(body.mean(0), dtype=torch.float32),
+        torch.tensor(np.maximum(body.std(0), BODY_STD_FLOOR), dtype=torch.float32),
+    )
+
+
+@torch.no_grad()
+def val_mpjpe_cm(model: BodyRegressor, data: dict, cond: np.ndarray, batch: int = 512) -> float:
+    """MPJPE (cm) of the model on conditions cond (N, T, 62) of the windows in data (the head
+    joint on the headset; a yaw turn does not change distances, so this is the world figure)."""
+    model.eval()
+    err, n = 0.0, 0
+    for i in range(0, len(cond), batch):
+        pred = model(torch.from_numpy(cond[i : i + batch]))
+        body = torch.from_numpy(data["body"][i : i + batch].astype(np.float32))
+        off = torch.from_numpy(data["offsets"][i : i + batch])
+        d = forward_kinematics(pred, off) - forward_kinematics(body, off)
+        err += float(d.norm(dim=-1).mean(dim=(1, 2)).sum())
+        n += len(pred)
+    model.train()
+    return 100 * err / max(n, 1)
+
+
+def val_conditions(val: dict, args: argparse.Namespace) -> dict[str, np.ndarray]:
+    idx = np.arange(len(val["head"]))
+    out = {"mean": window_conditions(val, idx, ("mean",), 0.0, np.random.default_rng(0))}
+    out["head_only"] = head_only_condition(val["head"])
+    for mode in args.guidance:
+        if mode != "mean":
+            rng = np.random.default_rng(0)
+            out[mode] = window_conditions(val, idx, (mode,), 0.0, rng, args.val_uncertainty)
+    return out
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--data", type=Path, required=True, help="training windows (.npz)")
+    p.add_argument("--val", type=Path, required=True, help="validation windows (.npz)")
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--limit", type=int, default=None, help="at most this many training windows")
+    p.add_argument(
+        "--guidance",
+        type=lambda s: tuple(s.split(",")),
+        default=("mean",),
+        help=f"comma-separated modes mixed in training, of {GUIDANCE_MODES}",
+    )
+    p.add_argument(
+        "--embedding-uncertainty",
+        default="random",
+        choices=("random", *UNCERTAINTY_TYPES),
+        help="variance type of the embedding/sample/dropout windows in training",
+    )
+    p.add_argument("--val-uncertainty", default="total", choices=UNCERTAINTY_TYPES)
+    p.add_argument("--head-only-share", type=float, default=0.05)
+    p.add_argument("--width", type=int, default=128)
+    p.add_argument("--layers", type=int, default=3)
+    p.add_argument("--heads", type=int, default=4)
+    p.add_argument("--ff", type=int, default=256)
+    p.add_argument("--dropout", type=float, default=0.05)
+    p.add_argument("--steps", type=int, default=100000)
+    p.add_argument("--batch", type=int, default=128)
+    p.add_argument("--lr", type=float, default=1e-3)
+    p.add_argument("--warmup", type=int, default=200)
+    p.add_argument("--weight-decay", type=float, default=1e-4)
+    p.add_argument("--w-position", type=float, default=LossWeights.position)
+    p.add_argument("--w-velocity", type=float, default=LossWeights.velocity)
+    p.add_argument("--w-acceleration", type=float, default=LossWeights.acceleration)
+    p.add_argument("--eval-every", type=int, default=500)
+    p.add_argument(
+        "--max-minutes", type=float, default=None, help="training time cap; also the LR horizon"
+    )
+    p.add_argument("--seed", type=int, default=0)
+    # One thread: on 2 shared cores a second intra-op thread spins more than it computes.
+    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--no-progress", action="store_true")
+    return p
+
+
+def _config(args: argparse.Namespace) -> RegressorConfig:
+    return RegressorConfig(
+        width=args.width,
+        layers=args.layers,
+        heads=args.heads,
+        ff=args.ff,
+        dropout=args.dropout,
+        seed=args.seed,
+    )
+
+
+def _weights(args: argparse.Namespace) -> LossWeights:
+    return LossWeights(
+        position=args.w_position,
+        velocity=args.w_velocity,
+        acceleration=args.w_acceleration,
+        commitment=0.0,
+    )
+
+
+def train(args: argparse.Namespace) -> list[dict]:
+    """The training loop; returns the records written to log.jsonl by this call."""
+    torch.set_num_threads(args.threads)
+    ckpt_path = args.out / CKPT_NAME
+    ckpt = torch.load(ckpt_path, weights_only=False) if ckpt_path.exists() else None
+    if ckpt is not None:
+        for k in FIXED_ARGS:
+            value = ckpt["train_args"][k]
+            setattr(args, k, tuple(value) if k == "guidance" else value)
+        cfg = RegressorConfig(**ckpt["model_config"])
+        weights = LossWeights(**ckpt["loss_weights"])
+    else:
+        cfg, weights = _config(args), _weights(args)
+    for mode in args.guidance:
+        if mode not in GUIDANCE_MODES:
+            raise SystemExit(f"--guidance: unknown mode {mode!r}; expected {GUIDANCE_MODES}")
+    torch.manual_seed(args.seed)
+    t0 = time.time()
+    data = load_windows(args.data, args.limit)
+    val = load_windows(args.val)
+    val_cond = val_conditions(val, args)
+    model = BodyRegressor(cfg)
+    if ckpt is None:
+        model.set_normalisation(*fit_normalisation(data, args))
+    print(
+        f"train {len(data['head'])} windows, val {len(val['head'])}, loaded in "
+        f"{time.time() - t0:.0f}s; model {model.num_params() / 1e6:.3f} M parameters; "
+        f"guidance {','.join(args.guidance)}"
+    )
+    opt = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=args.weight_decay)
+    batch_gen = torch.Generator().manual_seed(args.seed + 1)
+    cond_rng = np.random.default_rng(args.seed + 2)
+    step, elapsed_s = 0, 0.0
+    if ckpt is not None:
+        model.load_state_dict(ckpt["model"])
+        opt.load_state_dict(ckpt["optimizer"])
+        step, elapsed_s = ckpt["step"], ckpt.get("elapsed_s", 0.0)
+        batch_gen.set_state(ckpt["batch_generator"])
+        cond_rng.bit_generator.state = ckpt["cond_rng"]
+        print(f"resumed at step {step}")
+    t_start = time.time()
+
+    def now() -> float:
+        return elapsed_s + time.time() - t_start
+
+    def save() -> None:
+        tmp = ckpt_path.with_suffix(".tmp")
+        torch.save(
+            {
+                "model": model.state_dict(),
+                "optimizer": opt.state_dict(),
+                "step": step,
+                "elapsed_s": now(),
+                "model_config": cfg.to_dict(),
+                "loss_weights": weights.to_dict(),
+                "train_args": {
+                    k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()
+                },
+                "batch_generator": batch_gen.get_state(),
+                "cond_rng": cond_rng.bit_generator.state,
+            },
+            tmp,
+        )
+        tmp.replace(ckpt_path)
+
+    records: list[dict] = []
+    log = (args.out / "log.jsonl").open("a")
+    bar = tqdm(
+        total=args.steps,
+        initial=step,
+        desc="train-regressor",
+        mininterval=5.0,
+        disable=args.no_progress,
+    )
+    model.train()
+    n = len(data["head"])
+    while step < args.steps:
+        idx = torch.randint(0, n, (args.batch,), generator=batch_gen).numpy()
+        cond = window_conditions(data, idx, args.guidance, args.head_only_share, cond_rng)
+        body = torch.from_numpy(data["body"][idx].astype(np.float32))
+        offsets = torch.from_numpy(data["offsets"][idx])
+        pred = model(torch.from_numpy(cond))
+        terms = reconstruction_losses(pred, body, offsets, weights)
+        loss = terms["total"]
+        elapsed = now()
+        for group in opt.param_groups:
+            group["lr"] = lr_at(step, args, elapsed)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
+        opt.step()
+        step += 1
+        bar.update(1)
+        timed_out = args.max_minutes is not None and elapsed > 60 * args.max_minutes
+        if step % args.eval_every == 0 or step == args.steps or timed_out:
+            rec = {
+                "step": step,
+                "loss": loss.item(),
+                "position_cm": 100 * terms["position"].item(),
+                "lr": opt.param_groups[0]["lr"],
+                "elapsed_s": round(elapsed, 1),
+            }
+            for name, c in val_cond.items():
+                rec[f"val_{name}_cm"] = round(val_mpjpe_cm(model, val, c), 4)
+            log.write(json.dumps(rec) + "\n")
+            log.flush()
+            tqdm.write(json.dumps(rec))
+            save()
+            records.append(rec)
+        if timed_out:
+            tqdm.write(f"stopping at step {step}: --max-minutes reached")
+            break
+    bar.close()
+    save()
+    log.close()
+    return records
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    args.out.mkdir(parents=True, exist_ok=True)
+    train(args)
+    return 0
+
+
+if __name__ == "__main__":
+    main()
