@@ -1,0 +1,175 @@
+"""`python -m dsposer_ros.evaluation.bench_body_stream`: the body generator node's streaming code
+(inference/body_stream.py) on a bag's head poses and the imputer's windows, no ROS: border jumps
+with and without blending, generation time per window, MPJPE of the published stream against
+/ground_truth/body. A benchmark, not a test; prints a table and a JSON line last.
+
+Inputs as the node gets them: head poses at the bag's rate (or 60 Hz with one between each two),
+windows from SlidingWindow + the committed imputer on the bag's simulated-FoV hands (/hands/device),
+every `stride` frames.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from dsposer_ros.bags.io import BagReader
+from dsposer_ros.inference.body_generator import default_offsets, load_body_generator
+from dsposer_ros.inference.body_stream import BodyStream, HeadPose, ImputedWindow
+from dsposer_ros.inference.frame_sync import Frame, SlidingWindow
+from dsposer_ros.inference.imputer import HandTrajectoryImputer
+from dsposer_ros.resources import find_resource
+from dsposer_ros.ros.conversions import hand_observations_to_numpy, pose_to_numpy, stamp_ns
+
+
+@dataclass
+class StreamInputs:
+    heads: list[HeadPose]  # stamp order
+    windows: dict[int, ImputedWindow]  # index in heads after which each window comes
+    ground_truth: dict[int, np.ndarray]  # head stamp -> (22, 3) joints
+    representation: str
+    dimension_names: tuple[str, ...]
+    ensemble_size: int
+
+
+def stream_inputs(
+    bag: Path, frames: int | None = None, head_rate_hz: int = 30, stride: int = 20,
+    imputer_dir: Path | None = None,
+) -> StreamInputs:  # fmt: skip
+    """A bag's head poses and the imputed windows for them (head_rate_hz 60: a pose halfway
+    between each two frames, the windows on the bag's frames)."""
+    imputer = HandTrajectoryImputer.from_directory(
+        imputer_dir or find_resource("models/hand_imputer"), threads=1
+    )
+    d = imputer.hand_dimensions
+    poses, hands, truth = [], [], {}
+    with BagReader(bag) as reader:
+        for m, msg in reader.decoded(["/hmd/pose", "/hands/device", "/ground_truth/body"]):
+            if m.topic == "/hmd/pose":
+                poses.append(HeadPose(stamp_ns(msg.header.stamp), *pose_to_numpy(msg.pose)))
+            elif m.topic == "/hands/device":
+                hands.append(hand_observations_to_numpy(msg, d)[:2])
+            else:
+                truth[stamp_ns(msg.header.stamp)] = np.array(
+                    [pose_to_numpy(p)[0] for p in msg.poses]
+                )
+    poses, hands = poses[:frames], hands[:frames]
+    sliding = SlidingWindow(imputer.window, stride, d, 10)
+    out = StreamInputs([], {}, truth, imputer.hand_representation, imputer.dimension_names,
+                       imputer.ensemble_size)  # fmt: skip
+    for i, (pose, (visible, vectors)) in enumerate(zip(poses, hands, strict=True)):
+        quat = pose.quat_xyzw / np.linalg.norm(pose.quat_xyzw)
+        if head_rate_hz == 60 and i > 0:
+            prev = poses[i - 1]
+            q = prev.quat_xyzw + (quat if np.dot(prev.quat_xyzw, quat) >= 0 else -quat)
+            out.heads.append(
+                HeadPose(
+                    (prev.stamp_ns + pose.stamp_ns) // 2,
+                    (prev.position + pose.position) / 2,
+                    q / np.linalg.norm(q),
+                )
+            )
+        out.heads.append(HeadPose(pose.stamp_ns, pose.position, quat))
+        sliding.push(Frame(pose.stamp_ns, pose.position, quat, vectors, visible))
+        if sliding.due():
+            stamps, head, hand_in, vis = sliding.arrays()
+            out.windows[len(out.heads) - 1] = ImputedWindow(
+                stamps, imputer.impute(head, hand_in, vis)
+            )
+    return out  # fmt: skip
+
+
+def run_stream(stream: BodyStream, inputs: StreamInputs) -> tuple[list, list[float]]:
+    bodies, seconds = [], []
+    for i, pose in enumerate(inputs.heads):
+        for events in [stream.add_head(pose)] + (
+            [stream.add_window(inputs.windows[i])] if i in inputs.windows else []
+        ):
+            bodies += events.bodies
+            seconds += events.generation_s
+    return bodies, seconds
+
+
+def _stats(values: list[float] | np.ndarray, scale: float) -> dict[str, float]:
+    v = scale * np.asarray(values, dtype=np.float64)
+    if not v.size:
+        return {}
+    return {"p50": float(np.median(v)), "p95": float(np.percentile(v, 95)), "max": float(v.max())}
+
+
+def _truth_jumps(inputs: StreamInputs) -> np.ndarray:
+    """Largest joint displacement between consecutive ground-truth frames (m), for scale."""
+    joints = np.stack([inputs.ground_truth[k] for k in sorted(inputs.ground_truth)])
+    return np.linalg.norm(np.diff(joints, axis=0), axis=-1).max(-1)
+
+
+def bench(model: Path, bags: list[Path], blends: list[int], stride: int, head_rate_hz: int,
+          threads: int) -> dict:  # fmt: skip
+    generator = load_body_generator(model, threads=threads)
+    offsets = default_offsets(generator.meta)
+    inputs = [stream_inputs(b, head_rate_hz=head_rate_hz, stride=stride) for b in bags]
+    result: dict = {
+        "model": str(model), "kind": generator.kind, "stride": stride,
+        "head_rate_hz": head_rate_hz, "bags": [b.name for b in bags],
+        "ground_truth_jump_cm": _stats(np.concatenate([_truth_jumps(i) for i in inputs]), 100),
+        "blend": {},
+    }  # fmt: skip
+    for blend in blends:
+        border, inside, seconds, errors, answered, heads = [], [], [], [], 0, 0
+        for inp in inputs:
+            stream = BodyStream(generator, offsets, blend_frames=blend,
+                                rng=np.random.default_rng(0))  # fmt: skip
+            bodies, secs = run_stream(stream, inp)
+            border += stream.border_jumps_m
+            inside += stream.inside_jumps_m
+            seconds += secs
+            answered += len(bodies)
+            heads += len(inp.heads)
+            errors += [np.linalg.norm(b.joints_m - inp.ground_truth[b.stamp_ns], axis=-1).mean()
+                       for b in bodies if b.stamp_ns in inp.ground_truth]  # fmt: skip
+        result["blend"][str(blend)] = {
+            "border_jump_cm": _stats(border, 100), "inside_jump_cm": _stats(inside, 100),
+            "generate_ms": _stats(seconds, 1000), "mpjpe_cm": 100 * float(np.mean(errors)),
+            "bodies": answered, "head_poses": heads,
+        }  # fmt: skip
+    return result
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--model", type=Path, default=None, help="generator folder (default: bundled)")
+    p.add_argument("--bag", type=Path, action="append", default=None)
+    p.add_argument("--blend", type=int, action="append", default=None, help="blend_frames")
+    p.add_argument("--stride", type=int, default=20)
+    p.add_argument("--head-rate", type=int, default=30, choices=(30, 60))
+    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--out", type=Path, default=None, help="also write the JSON here")
+    a = p.parse_args(argv)
+    model = a.model or find_resource("models/body_generator")
+    bags = a.bag or [find_resource("bags/bandai_test_walk"), find_resource("bags/bandai_test_wave")]
+    started = time.monotonic()
+    result = bench(model, bags, a.blend or [0, 5], a.stride, a.head_rate, a.threads)
+    result["wall_s"] = round(time.monotonic() - started, 1)
+    print(f"{'blend':>5} {'border jump cm p50/p95/max':>28} {'inside jump cm p50/p95/max':>28} "
+          f"{'generate ms p50/p95':>20} {'MPJPE cm':>9}")  # fmt: skip
+    for blend, r in result["blend"].items():
+        b, i, g = r["border_jump_cm"], r["inside_jump_cm"], r["generate_ms"]
+        fmt = lambda s: "/".join(f"{s.get(k, float('nan')):.2f}" for k in ("p50", "p95", "max"))  # noqa: E731
+        print(f"{blend:>5} {fmt(b):>28} {fmt(i):>28} "
+              f"{g.get('p50', 0):>9.2f}/{g.get('p95', 0):<9.2f} {r['mpjpe_cm']:>9.2f}")  # fmt: skip
+    t = result["ground_truth_jump_cm"]
+    print(f"ground truth jump cm p50/p95/max {t['p50']:.2f}/{t['p95']:.2f}/{t['max']:.2f}")
+    line = json.dumps(result)
+    if a.out:
+        a.out.write_text(line + "\n")
+    print(line)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
