@@ -2,7 +2,9 @@
 # description: `ros2 param describe /body_generator <name>` on a native install.
 /**:
   ros__parameters:
-    model: body_generator         # bundled: body_generator (discrete diffusion) | body_regressor
+    # bundled: body_regressor (regression baseline) | body_generator (discrete diffusion, once
+    # committed: then the default here)
+    model: body_regressor
     model_dir: ""                 # a model folder of your own; overrides `model`
     num_samples: 0                # samples averaged per window; 0 = the model's default
     steps: 0                      # diffusion sampling steps; 0 = the model's default

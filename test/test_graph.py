@@ -36,20 +36,25 @@ def test_every_node_is_a_console_script_with_a_config_file() -> None:
 
 def test_live_input_has_no_player_and_no_sim_time() -> None:
     nodes = {n.name: n for n in plan(GraphOptions())}
-    assert set(nodes) == {"hand_detection", "imputation"}
+    assert set(nodes) == {"hand_detection", "imputation", "body_generator"}
     assert all("use_sim_time" not in n.params for n in nodes.values())
     assert nodes["hand_detection"].params == {}  # mode from its config file
 
 
 def test_a_bag_adds_the_player_last_and_sim_time() -> None:
     nodes = plan(GraphOptions(bag="b", mode="device", record="out", rate=0.0))
-    assert [n.name for n in nodes] == ["hand_detection", "imputation", "bag_recorder", "bag_player"]
+    assert [n.name for n in nodes] == [
+        "hand_detection", "imputation", "body_generator", "bag_recorder", "bag_player",
+    ]  # fmt: skip
     by_name = {n.name: n for n in nodes}
     player = by_name["bag_player"].params
     assert player["bag"] == "b" and player["rate"] == 0.0 and "use_sim_time" not in player
     assert "/hands/device" in player["topics"] and "/ground_truth/body" in player["topics"]
     assert by_name["hand_detection"].params == {"mode": "device", "use_sim_time": True}
-    assert sorted(nodes, key=lambda n: n.stop_order)[0].name == "bag_player"
+    assert [n.name for n in sorted(nodes, key=lambda n: n.stop_order)] == [
+        "bag_player", "hand_detection", "imputation", "body_generator", "bag_recorder",
+    ]  # fmt: skip
+    assert "/body/pose" in by_name["bag_recorder"].params["topics"]
 
 
 def test_command_line_has_config_then_run_file_then_parameters(tmp_path: Path) -> None:
@@ -73,6 +78,7 @@ def test_one_process_parameters_are_keyed_by_node(tmp_path: Path) -> None:
     run = yaml.safe_load(files[-1].read_text())
     # Each config reaches only its own node (both declare output_topic).
     assert configs["/ns/imputation"]["ros__parameters"]["output_topic"] == "/hands/imputed"
+    assert configs["/ns/body_generator"]["ros__parameters"]["output_topic"] == "/body/pose"
     detection = configs["/ns/hand_detection"]["ros__parameters"]
     assert detection["output_topic"] == "/hands/observations"
     assert run["/ns/bag_player"]["ros__parameters"]["flow"]["max_lead_s"] == [0.2, 1.0]
@@ -83,7 +89,7 @@ def test_launch_file_builds_its_nodes_from_the_description() -> None:
     launch = load_launch_file()
     defaults = {"bag": "", "mode": "", "rate": "1.0"}
     assert [n["executable"] for n in launch.launch_nodes(defaults)] == [
-        "hand_detection", "imputation",
+        "hand_detection", "imputation", "body_generator",
     ]  # fmt: skip
     nodes = launch.launch_nodes(
         {"bag": "x", "mode": "video", "remaps": "/a:=/b /c:=/d", "namespace": "/u/",

@@ -58,7 +58,7 @@ def test_up_replays_a_bag_and_stops_cleanly_on_ctrl_c(
     try:
         assert probe.spin_until(lambda: len(imputed) >= 2, 60.0), "".join(lines)
         nodes = children_of(up.pid)
-        assert len(nodes) == (0 if one_process else 3), nodes
+        assert len(nodes) == (0 if one_process else 4), nodes
         up.send_signal(signal.SIGINT)
         assert up.wait(timeout=30) == 0, "".join(lines)
     finally:
@@ -72,6 +72,7 @@ def test_up_replays_a_bag_and_stops_cleanly_on_ctrl_c(
     else:
         for name in ("hand_detection", "imputation", "bag_player"):
             assert f"\n[{name}] [INFO]" in output, output
+        assert "\n[body_generator] [" in output, output  # up, with its model or saying why not
     assert "Traceback" not in output, output
     # Stamps of the windows are head pose stamps of the bag (sim time), newest last.
     assert imputed[0].header.stamp == imputed[0].stamps[-1]

@@ -103,6 +103,10 @@ def test_a_body_for_every_head_pose_of_a_bag(tmp_path, rclpy_context, body_model
     shown = values(status)
     assert shown["bodies published"] == str(len(bodies)) and "generation latency (ms)" in shown
     assert "border jump (cm) p50 / p95 / max" in shown
+    print("node latency (ms) /body/pose:", shown.get("latency (ms) /body/pose"),
+          "| generation:", shown["generation latency (ms)"],
+          "| border jump:", shown["border jump (cm) p50 / p95 / max"],
+          "| inside jump:", shown.get("inside jump (cm) p50 / p95 / max"))  # fmt: skip
 
 
 def test_60_hz_head_input_and_a_bad_window(tmp_path, rclpy_context, body_model) -> None:
