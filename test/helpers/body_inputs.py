@@ -1,6 +1,6 @@
-"""The body generator's inputs from a bundled bag: its head poses (at 30 Hz, or 60 Hz with a pose
-between each two) and the imputed windows the imputation node would publish (same code:
-SlidingWindow + the committed imputer, on the bag's simulated-FoV hands)."""
+"""The body generator's inputs from a bundled bag as messages: its head poses (30 Hz, or 60 Hz with
+a pose between each two) and the imputed windows the imputation node would publish
+(bench_body_stream.stream_inputs: SlidingWindow + the committed imputer)."""
 
 from __future__ import annotations
 
@@ -11,18 +11,8 @@ import numpy as np
 from dsposer_msgs.msg import ImputedHandTrajectory
 from geometry_msgs.msg import PoseStamped
 
-from dsposer_ros.bags.io import BagReader
-from dsposer_ros.inference.frame_sync import Frame, SlidingWindow
-from dsposer_ros.inference.imputer import HandTrajectoryImputer
-from dsposer_ros.resources import find_resource
-from dsposer_ros.ros.conversions import (
-    hand_observations_to_numpy,
-    imputed_trajectory_msg,
-    numpy_to_pose,
-    pose_to_numpy,
-    stamp_ns,
-    to_stamp,
-)
+from dsposer_ros.evaluation.bench_body_stream import stream_inputs
+from dsposer_ros.ros.conversions import imputed_trajectory_msg, numpy_to_pose, to_stamp
 
 
 @dataclass
@@ -32,46 +22,26 @@ class BodyInputs:
     ground_truth: dict[int, np.ndarray]  # stamp -> (22, 3) joints
 
 
-def pose_msg(stamp: int, position: np.ndarray, quat: np.ndarray) -> PoseStamped:
-    msg = PoseStamped(pose=numpy_to_pose(position, quat))
-    msg.header.stamp = to_stamp(stamp)
-    msg.header.frame_id = "world"
-    return msg
-
-
 def body_inputs(bag: Path, frames: int | None = None, head_rate_hz: int = 30) -> BodyInputs:
-    imputer = HandTrajectoryImputer.from_directory(find_resource("models/hand_imputer"), threads=1)
-    d = imputer.hand_dimensions
-    heads, hands, truth = [], [], {}
-    with BagReader(bag) as reader:
-        for m, msg in reader.decoded(["/hmd/pose", "/hands/device", "/ground_truth/body"]):
-            stamp = stamp_ns(msg.header.stamp)
-            if m.topic == "/hmd/pose":
-                heads.append((stamp, *pose_to_numpy(msg.pose)))
-            elif m.topic == "/hands/device":
-                hands.append(hand_observations_to_numpy(msg, d)[:2])
-            else:
-                truth[stamp] = np.array([pose_to_numpy(p)[0] for p in msg.poses])
-    heads, hands = heads[:frames], hands[:frames]
-    sliding = SlidingWindow(imputer.window, 20, d, 10)
-    out = BodyInputs([], {}, truth)
-    for i, ((stamp, position, quat), (visible, vectors)) in enumerate(
-        zip(heads, hands, strict=True)
-    ):
-        if head_rate_hz == 60 and i > 0:
-            s0, p0, q0 = heads[i - 1]
-            q = q0 + quat if np.dot(q0, quat) >= 0 else q0 - quat
-            out.heads.append(
-                pose_msg((s0 + stamp) // 2, (p0 + position) / 2, q / np.linalg.norm(q))
-            )
-        out.heads.append(pose_msg(stamp, position, quat))
-        sliding.push(Frame(stamp, position, quat / np.linalg.norm(quat), vectors, visible))
-        if sliding.due():
-            stamps, head, hand_in, vis = sliding.arrays()
-            r = imputer.impute(head, hand_in, vis)
-            out.windows[len(out.heads) - 1] = imputed_trajectory_msg(
-                stamps, r.mean, r.aleatoric, r.epistemic, r.observed, frame_id="world",
-                representation=imputer.hand_representation,
-                dimension_names=imputer.dimension_names, ensemble_size=imputer.ensemble_size,
-            )  # fmt: skip
-    return out
+    inputs = stream_inputs(bag, frames, head_rate_hz)
+    heads = []
+    for pose in inputs.heads:
+        msg = PoseStamped(pose=numpy_to_pose(pose.position, pose.quat_xyzw))
+        msg.header.stamp = to_stamp(pose.stamp_ns)
+        msg.header.frame_id = "world"
+        heads.append(msg)
+    windows = {
+        i: imputed_trajectory_msg(
+            w.stamps_ns,
+            w.hands.mean,
+            w.hands.aleatoric,
+            w.hands.epistemic,
+            w.hands.observed,
+            frame_id="world",
+            representation=inputs.representation,
+            dimension_names=inputs.dimension_names,
+            ensemble_size=inputs.ensemble_size,
+        )
+        for i, w in inputs.windows.items()
+    }
+    return BodyInputs(heads, windows, inputs.ground_truth)
