@@ -67,7 +67,7 @@ def _cmd_up(args: argparse.Namespace) -> int:
         bag=str(args.bag or ""), rate=args.rate, mode=args.mode or "",
         record=str(args.record or ""), params_file=str(args.params_file or ""),
         namespace=args.namespace, remaps=tuple(parse_remap(r) for r in args.remap),
-        overrides=overrides,
+        overrides=overrides, headset=args.headset or "",
     )  # fmt: skip
     return run(plan(options), args.log_dir, one_process=args.one_process)
 
@@ -170,6 +170,10 @@ def build_parser() -> argparse.ArgumentParser:
     up.add_argument("--namespace", default="", help="namespace of the nodes")
     up.add_argument("--remap", action="append", default=[], metavar="FROM:=TO",
                     help="topic remap for every node (repeatable)")  # fmt: skip
+    up.add_argument("--headset", default=None,
+                    choices=["rep103", "openxr", "steamvr", "unity"],
+                    help="a headset driver's convention: start headset_input to convert its "
+                    "poses (topics in config/headset_input.yaml); hands: device mode")  # fmt: skip
     up.add_argument("--one-process", action="store_true",
                     help="every node in this process (multi-threaded executor)")  # fmt: skip
     up.add_argument("--record", type=Path, default=None, help="record the chain into this bag")

@@ -10,7 +10,7 @@ config file `config/<name>.yaml`, the condition that selects it and the paramete
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -66,6 +66,9 @@ class GraphOptions:
     params_file: str = ""  # a parameter file for every node, after its own config file
     namespace: str = ""
     remaps: tuple[tuple[str, str], ...] = ()
+    # A headset driver's convention (rep103, openxr, steamvr, unity): start headset_input,
+    # which converts the driver's poses into /hmd/pose and /hands/device. Empty: none.
+    headset: str = ""
     # Follow /clock; None: with a bag (set it for `ros2 bag play --clock` beside the graph).
     use_sim_time: bool | None = None
     # node name -> more parameters (e.g. video mode's camera parameters read from the bag)
@@ -74,6 +77,25 @@ class GraphOptions:
     @property
     def sim_time(self) -> bool:
         return bool(self.bag) if self.use_sim_time is None else self.use_sim_time
+
+
+def configured_mode(files: list[Path]) -> str:
+    """hand_detection's `mode` as its parameter files set it (the last one that sets it wins):
+    a `hand_detection` or `/**` section's ros__parameters."""
+    import yaml
+
+    mode = "simulated_fov"
+    for path in files:
+        try:
+            doc = yaml.safe_load(Path(path).read_text()) or {}
+        except (OSError, yaml.YAMLError):
+            continue
+        for key in ("/**", "hand_detection", "/hand_detection"):
+            section = doc.get(key) if isinstance(doc, dict) else None
+            params = section.get("ros__parameters", {}) if isinstance(section, dict) else {}
+            if isinstance(params, dict) and params.get("mode") in HAND_DETECTION_MODES:
+                mode = params["mode"]
+    return mode
 
 
 def _player_params(o: GraphOptions) -> dict[str, Any]:
@@ -90,8 +112,14 @@ def _player_params(o: GraphOptions) -> dict[str, Any]:
     }  # fmt: skip
 
 
+def _headset_params(o: GraphOptions) -> dict[str, Any]:
+    return {"convention": o.headset}
+
+
 def _detection_params(o: GraphOptions) -> dict[str, Any]:
-    return {"mode": o.mode} if o.mode else {}
+    # A headset driver's own hand tracking comes in on /hands/device.
+    mode = o.mode or ("device" if o.headset else "")
+    return {"mode": mode} if mode else {}
 
 
 def _recorder_params(o: GraphOptions) -> dict[str, Any]:
@@ -112,6 +140,9 @@ class NodeEntry:
 NODES = [
     NodeEntry("bag_player", "bag_player", "dsposer_ros.nodes.bag_player:BagPlayer",
               selected=lambda o: bool(o.bag), params=_player_params, stop_order=0),
+    NodeEntry("headset_input", "headset_input",
+              "dsposer_ros.nodes.headset_input:HeadsetInputNode",
+              selected=lambda o: bool(o.headset), params=_headset_params, stop_order=5),
     NodeEntry("hand_detection", "hand_detection",
               "dsposer_ros.nodes.hand_detection:HandDetectionNode", params=_detection_params,
               stop_order=10),
@@ -147,11 +178,21 @@ def plan(options: GraphOptions, config_dir: Path | None = None) -> list[PlannedN
     """The nodes `options` select, in start order (the player last: it waits for the graph)."""
     if options.mode and options.mode not in HAND_DETECTION_MODES:
         raise DsposerError(f"mode {options.mode!r}: expected one of {HAND_DETECTION_MODES}")
+    if options.headset:
+        from dsposer_ros.signals.conventions import basis
+
+        basis(options.headset)  # an unknown convention is an error before anything starts
     if config_dir is None:
         from dsposer_ros.resources import find_resource
 
         config_dir = find_resource("config")
     planned = []
+    # The player plays what hand_detection will read: without a mode on the command line, the
+    # one its config file and the run's parameter file set.
+    detection_files = [Path(config_dir) / "hand_detection.yaml"]
+    if options.params_file:
+        detection_files.append(Path(options.params_file))
+    player_options = replace(options, mode=options.mode or configured_mode(detection_files))
     for entry in NODES:
         if not entry.selected(options):
             continue
@@ -159,7 +200,8 @@ def plan(options: GraphOptions, config_dir: Path | None = None) -> list[PlannedN
         files = [f for f in files if f.is_file()]
         if options.params_file:
             files.append(Path(options.params_file))
-        params = {**entry.params(options), **options.overrides.get(entry.name, {})}
+        chosen = player_options if entry.name == "bag_player" else options
+        params = {**entry.params(chosen), **options.overrides.get(entry.name, {})}
         if options.sim_time:
             params["use_sim_time"] = True
         if entry.name == "bag_player":
@@ -188,7 +230,7 @@ def options_from_launch(arguments: dict[str, str]) -> GraphOptions:
         bag=arguments.get("bag", ""), rate=float(arguments.get("rate", "") or 1.0),
         mode=arguments.get("mode", ""), record=arguments.get("record", ""),
         params_file=arguments.get("params_file", ""), namespace=arguments.get("namespace", ""),
-        remaps=remaps,
+        remaps=remaps, headset=arguments.get("headset", ""),
     )  # fmt: skip
 
 
@@ -203,4 +245,6 @@ LAUNCH_ARGUMENTS = {
     "namespace": ("", "namespace of the nodes (topics are absolute: move them with remaps)"),
     "remaps": ("", "space-separated FROM:=TO topic remaps for every node"),
     "use_sim_time": ("", "follow /clock: true or false (empty: true with a bag)"),
+    "headset": ("", "a headset driver's convention (rep103, openxr, steamvr, unity): start "
+                    "headset_input to convert its poses (config/headset_input.yaml); empty: none"),
 }  # fmt: skip

@@ -110,3 +110,26 @@ def test_launch_description_with_launch_installed() -> None:
     description = load_launch_file().generate_launch_description()
     names = {getattr(a, "name", None) for a in description.entities}
     assert {"bag", "mode", "params_file", "namespace", "remaps"} <= names
+
+
+def test_a_headset_driver_adds_headset_input_and_device_hands() -> None:
+    nodes = {n.name: n for n in plan(GraphOptions(headset="openxr"))}
+    assert nodes["headset_input"].params == {"convention": "openxr"}
+    assert nodes["hand_detection"].params == {"mode": "device"}
+    assert plan(GraphOptions(headset="openxr", mode="video"))[1].params == {"mode": "video"}
+    launch = load_launch_file().launch_nodes({"headset": "unity"})
+    assert launch[0]["executable"] == "headset_input"
+    assert launch[0]["parameters"][-1] == {"convention": "unity"}
+    with pytest.raises(Exception, match="unknown convention"):
+        plan(GraphOptions(headset="ue5"))
+
+
+def test_the_player_plays_the_topics_of_the_mode_a_params_file_sets(tmp_path: Path) -> None:
+    run_file = tmp_path / "run.yaml"
+    run_file.write_text("hand_detection:\n  ros__parameters:\n    mode: device\n")
+    nodes = {n.name: n for n in plan(GraphOptions(bag="b", params_file=str(run_file)))}
+    assert "/hands/device" in nodes["bag_player"].params["topics"]
+    assert "/ground_truth/hands" not in nodes["bag_player"].params["topics"]
+    assert nodes["hand_detection"].params == {"use_sim_time": True}  # the file still decides
+    default = {n.name: n for n in plan(GraphOptions(bag="b"))}
+    assert "/ground_truth/hands" in default["bag_player"].params["topics"]
