@@ -1,8 +1,10 @@
 """`dsposer demo`: replay a bag through the whole graph and leave results a person can look at.
 
-bag_player -> hand_detection (simulated field of view) -> imputation -> bag_recorder, each its own
-process on loopback DDS. Afterwards the recorded bag is turned into a figure (ground truth,
-observations and imputed hands with their uncertainty), metrics and a short summary.
+bag_player -> hand_detection (simulated field of view) -> imputation -> body_generator ->
+bag_recorder, each its own process on loopback DDS. Afterwards the recorded bag (it opens in
+Foxglove: skeleton markers, TF, hands with their uncertainty) is turned into figures (the hands
+with their uncertainty; generated vs ground-truth skeletons as a PNG and an animated GIF),
+metrics against the bag's ground truth, the body generator's latency and a short summary.
 
 Any rate gives the same result: the player plays only what the graph uses, keeps at most a second
 of bag time ahead of the graph's answers (flow control on /hands/observations and /hands/imputed),
@@ -31,6 +33,7 @@ def run_demo(
     rate: float = 1.0,
     mode: str = "simulated_fov",
     model_dir: Path | None = None,
+    generator_dir: Path | None = None,
     startup_timeout_s: float = 60.0,
     before_play: Callable[[], None] | None = None,
 ) -> str:
@@ -65,8 +68,13 @@ def run_demo(
             # Video gives wrist positions only (video.publish_orientation is off).
             imputation_params["model"] = "hand_imputer_position"
         imputation = graph.start("imputation", imputation_params)
+        generator_params: dict[str, object] = {"use_sim_time": True, "threads": 1}
+        if generator_dir is not None:
+            generator_params["model_dir"] = str(generator_dir)
+        generator = graph.start("body_generator", generator_params)
         _wait_for_log(imputation, "active", startup_timeout_s)
-        _wait_for_log(recorder, "recording /hands/imputed", startup_timeout_s)
+        _wait_for_log(generator, "active", startup_timeout_s)
+        _wait_for_log(recorder, "recording /body/pose", startup_timeout_s)
         if before_play is not None:
             before_play()
         player = graph.start(
@@ -78,7 +86,8 @@ def run_demo(
         limit = startup_timeout_s + (duration_s / rate if rate > 0 else duration_s) * 3
         if graph.wait(player, limit) != 0:
             raise DsposerError(f"bag_player failed; log:\n{player.log()[-2000:]}")
-        for proc in (detection, imputation, recorder):  # upstream first: each drains its queue
+        # upstream first: each drains its queue
+        for proc in (detection, imputation, generator, recorder):
             graph.stop(proc, timeout_s=30.0)
         for proc in graph.processes:
             if "Traceback" in proc.log():

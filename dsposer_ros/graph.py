@@ -245,6 +245,9 @@ LAUNCH_ARGUMENTS = {
     "namespace": ("", "namespace of the nodes (topics are absolute: move them with remaps)"),
     "remaps": ("", "space-separated FROM:=TO topic remaps for every node"),
     "use_sim_time": ("", "follow /clock: true or false (empty: true with a bag)"),
+    "security": ("false", "SROS2: run each node in its enclave /dsposer/<node> (set "
+                          "ROS_SECURITY_KEYSTORE, ROS_SECURITY_ENABLE=true, "
+                          "ROS_SECURITY_STRATEGY=Enforce; see README)"),
     "headset": ("", "a headset driver's convention (rep103, openxr, steamvr, unity): start "
                     "headset_input to convert its poses (config/headset_input.yaml); empty: none"),
 }  # fmt: skip

@@ -4,6 +4,7 @@
     ros2 launch dsposer_ros dsposer.launch.py mode:=device         # live: a headset driver
     ros2 launch dsposer_ros dsposer.launch.py use_sim_time:=true   # beside ros2 bag play --clock
     ... params_file:=my.yaml namespace:=user1 remaps:="/hmd/pose:=/quest/pose" record:=out/bag
+    ros2 launch dsposer_ros dsposer.launch.py security:=true       # SROS2: one enclave per node
 
 Every node gets config/<node>.yaml, then `params_file`, then the run's parameters. The nodes come
 from `launch_nodes`, which needs no `launch` (the tests call it where launch is not installed).
@@ -16,8 +17,14 @@ from typing import Any
 from dsposer_ros.graph import LAUNCH_ARGUMENTS, options_from_launch, plan
 
 
+def enclave(node_name: str) -> str:
+    """The SROS2 enclave of a node: one per node, so each gets only its own permissions."""
+    return f"/dsposer/{node_name}"
+
+
 def launch_nodes(arguments: dict[str, str]) -> list[dict[str, Any]]:
     """Launch argument values -> keyword arguments of one launch_ros Node per graph node."""
+    secure = arguments.get("security", "").strip().lower() in ("true", "1", "yes")
     return [
         {
             "package": "dsposer_ros",
@@ -27,6 +34,7 @@ def launch_nodes(arguments: dict[str, str]) -> list[dict[str, Any]]:
             "parameters": [*(str(p) for p in node.params_files), node.params],
             "remappings": list(node.remaps),
             "output": "screen",
+            **({"ros_arguments": ["--enclave", enclave(node.name)]} if secure else {}),
         }
         for node in plan(options_from_launch(arguments))
     ]

@@ -133,3 +133,13 @@ def test_the_player_plays_the_topics_of_the_mode_a_params_file_sets(tmp_path: Pa
     assert nodes["hand_detection"].params == {"use_sim_time": True}  # the file still decides
     default = {n.name: n for n in plan(GraphOptions(bag="b"))}
     assert "/ground_truth/hands" in default["bag_player"].params["topics"]
+
+
+def test_security_gives_every_node_its_own_enclave() -> None:
+    launch = load_launch_file()
+    plain = launch.launch_nodes({"bag": "b"})
+    assert all("ros_arguments" not in n for n in plain)
+    secure = launch.launch_nodes({"bag": "b", "security": "true"})
+    enclaves = [n["ros_arguments"] for n in secure]
+    assert enclaves == [["--enclave", f"/dsposer/{n['name']}"] for n in secure]
+    assert len({e[1] for e in enclaves}) == len(secure)  # one per node

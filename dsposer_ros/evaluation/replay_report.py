@@ -200,11 +200,26 @@ def summary_markdown(m: dict, figure: str) -> str:
 
 
 def write_replay_report(bag_path: Path, out_dir: Path) -> str:
+    from dsposer_ros.evaluation.body_replay_report import (
+        body_metrics,
+        plot_bodies,
+        read_bodies,
+    )
+    from dsposer_ros.evaluation.body_replay_report import summary_markdown as body_summary
+
     out_dir.mkdir(parents=True, exist_ok=True)
     replay = read_replay(bag_path)
     metrics = replay_metrics(replay)
     plot_replay(replay, out_dir / "hands.png")
-    (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     summary = summary_markdown(metrics, "hands.png")
+    written = ["hands.png"]
+    bodies = read_bodies(bag_path)
+    if bodies["bodies"]:
+        metrics["body"] = body_metrics(bodies)
+        plot_bodies(bodies, out_dir / "body.png", out_dir / "body.gif")
+        summary += body_summary(metrics["body"])
+        written += ["body.png", "body.gif"]
+    (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     (out_dir / "summary.md").write_text(summary)
-    return summary + f"\nWritten: {out_dir}/hands.png, metrics.json, summary.md, recorded/ (bag)\n"
+    files = ", ".join([*written, "metrics.json", "summary.md", "recorded/ (bag)"])
+    return summary + f"\nWritten: {out_dir}/ {files}\n"

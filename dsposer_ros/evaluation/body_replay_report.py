@@ -1,0 +1,206 @@
+"""The body stream a replay produced, against the bag's ground truth: metrics, a PNG and a GIF.
+
+Reads /body/pose (the body generator's output, one per head pose) and /ground_truth/body from a
+bag recorded by `dsposer demo`; frames are matched by stamp (every output carries the stamp of the
+head pose it answers). Metrics over the matched frames: MPJPE, hand / upper / lower body position
+error, MPJVE over consecutive frames, jitter of the published stream and of the ground truth, and
+the mean spread the generator reported (position_std). The latency the body generator measured
+(/diagnostics, "latency (ms) /body/pose") is taken from the last status in the bag.
+"""
+
+from __future__ import annotations
+
+import itertools
+from pathlib import Path
+
+import numpy as np
+
+from dsposer_ros import skeleton
+from dsposer_ros.bags.io import BagReader
+
+CM = 100.0
+
+
+def _stamp(t: object) -> int:
+    return int(t.sec) * 1_000_000_000 + int(t.nanosec)  # type: ignore[attr-defined]
+
+
+def _joints(msg: object) -> np.ndarray | None:
+    names = list(msg.joint_names)  # type: ignore[attr-defined]
+    if not all(n in names for n in skeleton.JOINT_NAMES):
+        return None
+    index = [names.index(n) for n in skeleton.JOINT_NAMES]
+    poses = msg.poses  # type: ignore[attr-defined]
+    return np.array([[poses[i].position.x, poses[i].position.y, poses[i].position.z]
+                     for i in index])  # fmt: skip
+
+
+def read_bodies(bag_path: Path) -> dict:
+    pred: dict[int, tuple[np.ndarray, float]] = {}
+    truth: dict[int, np.ndarray] = {}
+    latency = ""
+    with BagReader(bag_path) as bag:
+        for m, msg in bag.decoded(["/body/pose", "/ground_truth/body", "/diagnostics"]):
+            if m.topic == "/diagnostics":
+                for status in msg.status:
+                    for kv in status.values:
+                        if kv.key == "latency (ms) /body/pose":
+                            latency = kv.value
+                continue
+            joints = _joints(msg)
+            if joints is None:
+                continue
+            if m.topic == "/body/pose":
+                std = float(np.mean(msg.position_std)) if len(msg.position_std) else 0.0
+                pred[_stamp(msg.header.stamp)] = (joints, std)
+            else:
+                truth[_stamp(msg.header.stamp)] = joints
+    stamps = np.array(sorted(set(pred) & set(truth)), dtype=np.int64)
+    return {
+        "stamps_ns": stamps,
+        "pred": np.stack([pred[s][0] for s in stamps]) if len(stamps) else np.zeros((0, 22, 3)),
+        "truth": np.stack([truth[s] for s in stamps]) if len(stamps) else np.zeros((0, 22, 3)),
+        "std_m": np.array([pred[s][1] for s in stamps]),
+        "bodies": len(pred),
+        "truth_frames": len(truth),
+        "latency_ms": latency,
+    }
+
+
+def _runs(stamps: np.ndarray, gap_ns: int = 100_000_000) -> list[slice]:
+    """Stretches of consecutive frames (a take gap or a missing body ends one)."""
+    cuts = np.flatnonzero(np.diff(stamps) > gap_ns) + 1
+    edges = [0, *cuts.tolist(), len(stamps)]
+    return [slice(a, b) for a, b in itertools.pairwise(edges) if b > a]
+
+
+def body_metrics(r: dict, fps: float = 30.0) -> dict:
+    pred, truth = r["pred"], r["truth"]
+    out: dict = {
+        "bodies_published": r["bodies"],
+        "ground_truth_frames": r["truth_frames"],
+        "frames_scored": len(pred),
+        "latency_ms_p50_p95_max": r["latency_ms"],
+    }
+    if not len(pred):
+        return out
+    err = np.linalg.norm(pred - truth, axis=-1) * CM  # (N, 22)
+    out["mpjpe_cm"] = float(err.mean())
+    out["hand_pe_cm"] = float(err[:, list(skeleton.WRISTS)].mean())
+    out["upper_pe_cm"] = float(err[:, list(skeleton.UPPER_BODY)].mean())
+    out["lower_pe_cm"] = float(err[:, list(skeleton.LOWER_BODY)].mean())
+    out["mean_position_std_cm"] = float(r["std_m"].mean() * CM)
+    vel, jit_p, jit_t = [], [], []
+    for run in _runs(r["stamps_ns"]):
+        p, t = pred[run], truth[run]
+        if len(p) >= 2:
+            vel.append(np.linalg.norm(np.diff(p - t, axis=0), axis=-1).ravel() * fps * CM)
+        if len(p) >= 4:
+            for x, acc in ((p, jit_p), (t, jit_t)):
+                third = x[3:] - 3 * x[2:-1] + 3 * x[1:-2] - x[:-3]
+                acc.append(np.linalg.norm(third, axis=-1).ravel() * fps**3 / 100.0)
+    if vel:
+        out["mpjve_cm_s"] = float(np.concatenate(vel).mean())
+    if jit_p:
+        out["jitter"] = float(np.concatenate(jit_p).mean())
+        out["jitter_ground_truth"] = float(np.concatenate(jit_t).mean())
+    return out
+
+
+def _draw(ax: object, joints: np.ndarray, color: str, label: str | None) -> None:
+    for j, parent in enumerate(skeleton.PARENTS):
+        if parent < 0:
+            continue
+        seg = joints[[parent, j]]
+        ax.plot(seg[:, 0], seg[:, 1], color=color, lw=2, label=label if j == 1 else None)  # type: ignore[attr-defined]
+
+
+def _view(joints: np.ndarray, centre: np.ndarray, axis: int) -> np.ndarray:
+    """Side (axis 0: x-z) or front (axis 1: y-z) projection around the pelvis."""
+    return np.stack([joints[:, axis] - centre[axis], joints[:, 2]], axis=1)
+
+
+def plot_bodies(r: dict, png: Path, gif: Path | None = None, frames: int = 90) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    pred, truth = r["pred"], r["truth"]
+    if not len(pred):
+        return
+    picks = np.linspace(0, len(pred) - 1, 4).astype(int)
+    fig, axes = plt.subplots(2, 5, figsize=(16, 7), gridspec_kw={"width_ratios": [1, 1, 1, 1, 2]})
+    for k, i in enumerate(picks):
+        for row, axis in enumerate((1, 0)):
+            ax = axes[row, k]
+            centre = truth[i, skeleton.PELVIS]
+            _draw(ax, _view(truth[i], centre, axis), "black", "ground truth")
+            _draw(ax, _view(pred[i], centre, axis), "tab:orange", "generated")
+            ax.set_aspect("equal")
+            ax.set_xlim(-1.0, 1.0)
+            ax.set_ylim(-0.05, 2.0)
+            ax.set_title(f"t = {(r['stamps_ns'][i] - r['stamps_ns'][0]) / 1e9:.1f} s, "
+                         + ("front" if axis == 1 else "side"), fontsize=9)  # fmt: skip
+    t = (r["stamps_ns"] - r["stamps_ns"][0]) / 1e9
+    err = np.linalg.norm(pred - truth, axis=-1).mean(-1) * CM
+    ax = axes[0, 4]
+    ax.plot(t, err, color="tab:orange", lw=1)
+    ax.set_ylabel("MPJPE (cm)")
+    ax.set_title("per-frame joint error")
+    ax = axes[1, 4]
+    ax.plot(t, r["std_m"] * CM, color="tab:purple", lw=1)
+    ax.set_ylabel("mean position std (cm)")
+    ax.set_xlabel("time (s)")
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=2, frameon=False)
+    fig.tight_layout(rect=(0, 0.04, 1, 1))
+    fig.savefig(png, dpi=100)
+    plt.close(fig)
+    if gif is not None:
+        _animate(r, gif, frames)
+
+
+def _animate(r: dict, gif: Path, frames: int) -> None:
+    import matplotlib.pyplot as plt
+    from matplotlib.animation import FuncAnimation, PillowWriter
+
+    pred, truth = r["pred"], r["truth"]
+    picks = np.linspace(0, len(pred) - 1, min(frames, len(pred))).astype(int)
+    fig, axes = plt.subplots(1, 2, figsize=(7, 4))
+
+    def frame(n: int) -> None:
+        i = picks[n]
+        for ax, axis in zip(axes, (1, 0), strict=True):
+            ax.clear()
+            centre = truth[i, skeleton.PELVIS]
+            _draw(ax, _view(truth[i], centre, axis), "black", "ground truth")
+            _draw(ax, _view(pred[i], centre, axis), "tab:orange", "generated")
+            ax.set_aspect("equal")
+            ax.set_xlim(-1.0, 1.0)
+            ax.set_ylim(-0.05, 2.0)
+            ax.set_title(("front" if axis == 1 else "side")
+                         + f"  t = {(r['stamps_ns'][i] - r['stamps_ns'][0]) / 1e9:.1f} s",
+                         fontsize=9)  # fmt: skip
+        axes[0].legend(loc="upper right", fontsize=7)
+
+    anim = FuncAnimation(fig, frame, frames=len(picks))
+    anim.save(gif, writer=PillowWriter(fps=10))
+    plt.close(fig)
+
+
+def summary_markdown(m: dict) -> str:
+    if not m.get("frames_scored"):
+        return f"\nBody: {m['bodies_published']} bodies published, none matched ground truth.\n"
+    keys = ("mpjpe_cm", "hand_pe_cm", "upper_pe_cm", "lower_pe_cm", "mpjve_cm_s", "jitter")
+    head = " | ".join(keys)
+    cells = " | ".join(f"{m[k]:.2f}" if k in m else "-" for k in keys)
+    return (
+        f"\n## Body\n\n{m['bodies_published']} bodies published for "
+        f"{m['ground_truth_frames']} ground-truth frames; {m['frames_scored']} scored.\n\n"
+        f"![body](body.png)\n\n| {head} | jitter (ground truth) | mean σ (cm) |\n"
+        f"|{'---|' * (len(keys) + 2)}\n| {cells} | {m.get('jitter_ground_truth', float('nan')):.2f}"
+        f" | {m['mean_position_std_cm']:.2f} |\n\n"
+        f"Body generator latency (head pose arrival to body publish, ms, p50 / p95 / max): "
+        f"{m['latency_ms_p50_p95_max'] or '-'}.\n"
+    )
