@@ -48,7 +48,8 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     from dsposer_ros.demo import run_demo
 
     summary = run_demo(
-        bag=args.bag, out_dir=args.out, rate=args.rate, mode=args.mode, model_dir=args.model
+        bag=args.bag, out_dir=args.out, rate=args.rate, mode=args.mode, model_dir=args.model,
+        generator_dir=args.generator,
     )
     print(summary)
     return 0
@@ -158,6 +159,8 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--rate", type=float, default=1.0, help="playback speed (<= 0: max)")
     demo.add_argument("--mode", default="simulated_fov", help="hand_detection mode")
     demo.add_argument("--model", type=Path, default=None, help="imputation model folder")
+    demo.add_argument("--generator", type=Path, default=None,
+                      help="body generator model folder (default: its config file's)")  # fmt: skip
     demo.set_defaults(func=_cmd_demo)
 
     up = sub.add_parser("up", help="start the live graph (processes, or one process)")

@@ -29,8 +29,10 @@ EVALUATION_TOPICS = ["/ground_truth/hands", "/ground_truth/body"]
 # Flow control of a bag replay: topic -> how far (s of bag time) the player may run ahead of the
 # graph's newest answer there (docs/architecture.md, "Flow control"). Observations answer every
 # frame: a short lead keeps bursts small (camera images are large, their queue holds 30). Windows
-# answer every stride (20 frames, 0.67 s): their lead must be longer.
-PROGRESS_TOPICS = {"/hands/observations": 0.2, "/hands/imputed": 1.0}
+# answer every stride (20 frames, 0.67 s): their lead must be longer; bodies come with the
+# windows. (A graph without a body model answers nothing there: the player waits
+# flow.stall_timeout_s, warns and plays on unpaced.)
+PROGRESS_TOPICS = {"/hands/observations": 0.2, "/hands/imputed": 1.0, "/body/pose": 1.0}
 
 
 @dataclass(frozen=True)

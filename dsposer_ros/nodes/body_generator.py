@@ -164,8 +164,9 @@ class BodyGeneratorNode(AutostartLifecycleNode):
             self.tf_pub = self.create_lifecycle_publisher(TFMessage, "/tf", tf_qos)
         self.inputs = [
             subscribe_input(
-                self, PoseStamped, self.head_topic, self._on_head, sensor_qos(), self.diagnostics,
-                sensor=True,
+                # deep: a replay's lead of head poses waits here while a window is generated
+                self, PoseStamped, self.head_topic, self._on_head, sensor_qos(1000),
+                self.diagnostics, sensor=True,
             ),
             subscribe_input(
                 self, ImputedHandTrajectory, self.imputed_topic, self._on_window, chain_qos(),
