@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from dsposer_ros.errors import ModelError
 from dsposer_ros.evaluation.body_rows import (
     ABLATIONS,
     PAPER_REGIME,
@@ -75,7 +76,14 @@ def regime_cell(
 
 def evaluate(models: Models, args: Any) -> dict:
     """The whole table (see the module docstring); args as main() parses them."""
-    rows = selected_rows(args.ablations)
+    rows, skipped = [], {}
+    for r in selected_rows(args.ablations):
+        try:
+            if r in ABLATIONS:
+                models.ablation(r)
+            rows.append(r)
+        except ModelError as err:  # e.g. the embedding on a model never trained with it
+            skipped[r] = " ".join(str(err).split())
     window = int(models.generator.window)
     test = subsample(load_truth(args.split, window, args.stride, args.cache_dir), args.max_windows)
     fixed: dict[str, dict[str, np.ndarray]] = {}
@@ -99,6 +107,7 @@ def evaluate(models: Models, args: Any) -> dict:
             for r in args.regimes
         },
         "by_subset": {},
+        "skipped_rows": skipped,
     }
     vis = regime_visibility(PAPER_REGIME, test.eval_windows(), seed=args.seed)
     for name, mask in subset_masks(test.take).items():

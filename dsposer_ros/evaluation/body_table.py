@@ -69,6 +69,8 @@ def to_markdown(result: dict) -> str:
         "",
         *rows_markdown(result["rows"]),
     ]
+    for name, why in result.get("skipped_rows", {}).items():
+        lines += ["", f"Row `{name}` skipped: {why}"]
     for title, key in (("Visibility regime", "by_regime"), ("Subset", "by_subset")):
         for name, cell in result.get(key, {}).items():
             share = cell.get("hand_visible_share")

@@ -221,6 +221,8 @@ def train(args: argparse.Namespace) -> list[dict]:
         step, elapsed_s = ckpt["step"], ckpt.get("elapsed_s", 0.0)
         batch_gen.set_state(ckpt["batch_generator"])
         cond_rng.bit_generator.state = ckpt["cond_rng"]
+        if "torch_rng" in ckpt:
+            torch.set_rng_state(ckpt["torch_rng"])
         print(f"resumed at step {step}")
     t_start = time.time()
 
@@ -242,6 +244,7 @@ def train(args: argparse.Namespace) -> list[dict]:
                 },
                 "batch_generator": batch_gen.get_state(),
                 "cond_rng": cond_rng.bit_generator.state,
+                "torch_rng": torch.get_rng_state(),  # dropout
             },
             tmp,
         )
