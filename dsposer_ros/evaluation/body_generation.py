@@ -179,7 +179,7 @@ def build_parser():
         help=f"'all', 'none' or names of {', '.join(ABLATIONS)}",
     )
     p.add_argument("--regimes", nargs="+", default=list(REGIMES), choices=REGIMES)
-    p.add_argument("--subsets", nargs="+", default=list(SUBSETS), choices=SUBSETS)
+    p.add_argument("--subsets", nargs="*", default=list(SUBSETS), choices=SUBSETS)
     p.add_argument("--split", default="test", help="split of the top-level rows and regimes")
     p.add_argument("--stride", type=int, default=20, help="window stride (paper T_s = 20)")
     p.add_argument("--max-windows", type=int, default=0, help="at most this many per split")

@@ -10,7 +10,8 @@ Conditions come from inference.body_condition on the imputed hands, per window o
 no hand at all (head_only_condition), so one model also gives the head-only row. Writes
 DIR/ckpt.pt (self-describing: config, loss weights, training arguments, normalisation in the
 model's buffers, step, optimiser and generator states) and DIR/log.jsonl; re-running with the same
---out resumes from DIR/ckpt.pt.
+--out resumes from DIR/ckpt.pt, on the checkpoint's LR schedule or, with --resume-schedule
+restart, on a new warm-up and cosine over this run's --max-minutes (as train_vqvae).
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ from dsposer_ros.inference.body_condition import (
 from dsposer_ros.training.body_regressor import BodyRegressor, RegressorConfig
 from dsposer_ros.training.body_vqvae import LossWeights, forward_kinematics, reconstruction_losses
 from dsposer_ros.training.schedule import lr_at
+from dsposer_ros.training.train_vqvae import schedule_origin
 
 CKPT_NAME = "ckpt.pt"
 KEYS = ("head", "mean", "aleatoric", "epistemic", "body", "offsets")
@@ -155,6 +157,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--max-minutes", type=float, default=None, help="training time cap; also the LR horizon"
     )
+    p.add_argument(
+        "--resume-schedule",
+        choices=["continue", "restart"],
+        default="continue",
+        help="on resume: continue the checkpoint's LR schedule, or restart warm-up and cosine "
+        "at the resumed step, with --max-minutes counting this run's time",
+    )
     p.add_argument("--seed", type=int, default=0)
     # One thread: on 2 shared cores a second intra-op thread spins more than it computes.
     p.add_argument("--threads", type=int, default=1)
@@ -224,6 +233,7 @@ def train(args: argparse.Namespace) -> list[dict]:
         if "torch_rng" in ckpt:
             torch.set_rng_state(ckpt["torch_rng"])
         print(f"resumed at step {step}")
+    origin = schedule_origin(ckpt, args.resume_schedule, step, elapsed_s)
     t_start = time.time()
 
     def now() -> float:
@@ -245,6 +255,7 @@ def train(args: argparse.Namespace) -> list[dict]:
                 "batch_generator": batch_gen.get_state(),
                 "cond_rng": cond_rng.bit_generator.state,
                 "torch_rng": torch.get_rng_state(),  # dropout
+                "schedule_origin": origin,
             },
             tmp,
         )
@@ -271,14 +282,14 @@ def train(args: argparse.Namespace) -> list[dict]:
         loss = terms["total"]
         elapsed = now()
         for group in opt.param_groups:
-            group["lr"] = lr_at(step, args, elapsed)
+            group["lr"] = lr_at(step, args, elapsed, origin)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
         opt.step()
         step += 1
         bar.update(1)
-        timed_out = args.max_minutes is not None and elapsed > 60 * args.max_minutes
+        timed_out = args.max_minutes is not None and elapsed - origin[1] > 60 * args.max_minutes
         if step % args.eval_every == 0 or step == args.steps or timed_out:
             rec = {
                 "step": step,

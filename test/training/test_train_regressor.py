@@ -130,3 +130,13 @@ def test_generator_refuses_untrained_embedding_and_a_changed_graph(windows, tmp_
         f.write(b"\0")
     with pytest.raises(ModelError, match="sha256"):
         load_body_generator(out, threads=1)
+
+
+def test_resume_schedule_restart_warms_up_again(windows, tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    main(_args(windows, run, 4))
+    main(_args(windows, run, 8, "--lr", "4e-4", "--resume-schedule", "restart"))
+    lr = {r["step"]: r["lr"] for r in _log(run)}
+    assert torch.load(run / "ckpt.pt", weights_only=False)["schedule_origin"][0] == 4
+    # step 6 is the second update of the new schedule (warm-up 2): the new peak
+    assert np.isclose(lr[6], 4e-4) and lr[8] < lr[6]
