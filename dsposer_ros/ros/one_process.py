@@ -110,15 +110,23 @@ def run_nodes(nodes: list[PlannedNode], log_dir: Path) -> int:
         pass
     finally:
         codes = [int(getattr(node, "exit_code", 0) or 0) for node in live.values()]
-        for node in list(live.values()):
-            _close(executor, node)
+        # First let the callbacks in flight finish: a node destroyed under a running callback
+        # fails in it (a body being published as its publisher goes). Executor.shutdown waits
+        # for spin calls only; the callbacks run in the executor's thread pool (rclpy keeps it
+        # in `_executor`), so wait for that too.
         executor.shutdown()
+        pool = getattr(executor, "_executor", None)
+        if pool is not None:
+            pool.shutdown(wait=True)
+        for node in list(live.values()):
+            _close(None, node)
         rclpy.try_shutdown()
     return 1 if failed or any(codes) else 0
 
 
-def _close(executor: MultiThreadedExecutor, node: Node) -> None:
-    executor.remove_node(node)
+def _close(executor: MultiThreadedExecutor | None, node: Node) -> None:
+    if executor is not None:
+        executor.remove_node(node)
     close = getattr(node, "close", None)
     if callable(close):
         close()
