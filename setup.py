@@ -27,7 +27,6 @@ NODES = {
     "hand_detection": "dsposer_ros.nodes.hand_detection:main",
     "headset_input": "dsposer_ros.nodes.headset_input:main",
     "imputation": "dsposer_ros.nodes.imputation:main",
-    "body_generator": "dsposer_ros.nodes.body_generator:main",
 }
 
 setup(

@@ -110,4 +110,8 @@ def test_replay_as_fast_as_possible_gives_the_1x_result(tmp_path: Path) -> None:
             np.testing.assert_allclose(a0, a1, rtol=1e-5, atol=1e-7)
     for hand in ("left", "right"):
         assert metrics0.pop(hand) == pytest.approx(metrics1.pop(hand), rel=1e-6)
+    body0, body1 = metrics0.pop("body"), metrics1.pop("body")
+    for body in (body0, body1):  # wall-clock figures, not results
+        assert body.pop("latency_ms_p50_p95_max").startswith("p50")
+    assert body0 == pytest.approx(body1, rel=1e-6) and body0["frames_scored"] > 40
     assert metrics0 == metrics1

@@ -44,7 +44,8 @@ def read_bodies(bag_path: Path) -> dict:
             if m.topic == "/diagnostics":
                 for status in msg.status:
                     for kv in status.values:
-                        if kv.key == "latency (ms) /body/pose":
+                        # the newest figure (a quiet last window reports "-")
+                        if kv.key == "latency (ms) /body/pose" and kv.value.startswith("p50"):
                             latency = kv.value
                 continue
             joints = _joints(msg)

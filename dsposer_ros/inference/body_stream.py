@@ -79,6 +79,9 @@ class Body:
 class BodyEvents:
     bodies: list[Body] = field(default_factory=list)
     drops: list[str] = field(default_factory=list)
+    # Left out by design, not lost: head poses before the first window after an imputer reset
+    # (the imputer answers none of them either: they are counted, not warned about).
+    skips: list[str] = field(default_factory=list)
     resets: list[str] = field(default_factory=list)
     generation_s: list[float] = field(default_factory=list)  # steady time of each generate()
 
@@ -229,7 +232,7 @@ class BodyStream:
         mids = (bodies.stamps_ns[:-1] + bodies.stamps_ns[1:]) // 2
         for pose in poses:
             if pose.stamp_ns < first_covered:
-                events.drops.append("head pose no window answered (the imputer reset)")
+                events.skips.append("head pose no window answered (the imputer reset)")
                 continue
             k = int(np.searchsorted(mids, pose.stamp_ns, side="left"))
             shift = pose.position - bodies.joints_m[k, skeleton.HEAD]

@@ -230,6 +230,8 @@ class BodyGeneratorNode(AutostartLifecycleNode):
         assert self.stream is not None
         for reason in events.drops:
             self.diagnostics.drop(reason)
+        for reason in events.skips:
+            self.diagnostics.skip(reason)
         for reason in events.resets:
             self.diagnostics.warn("reset", f"reset: {reason}")
             self.diagnostics.count("resets")

@@ -158,4 +158,5 @@ def test_head_poses_no_window_covers_are_dropped() -> None:
         stream.add_head(h)
     events = stream.add_window(window([h.stamp_ns for h in heads[30:50]]))
     assert len(events.bodies) == 20
-    assert events.drops == ["head pose no window answered (the imputer reset)"] * 30
+    assert events.skips == ["head pose no window answered (the imputer reset)"] * 30
+    assert not events.drops
