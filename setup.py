@@ -24,6 +24,7 @@ NODES = {
     "bag_player": "dsposer_ros.nodes.bag_player:main",
     "bag_recorder": "dsposer_ros.nodes.bag_recorder:main",
     "body_generator": "dsposer_ros.nodes.body_generator:main",
+    "foxglove_bridge": "dsposer_ros.nodes.foxglove_bridge:main",
     "hand_detection": "dsposer_ros.nodes.hand_detection:main",
     "headset_input": "dsposer_ros.nodes.headset_input:main",
     "imputation": "dsposer_ros.nodes.imputation:main",

@@ -59,7 +59,7 @@ def _cmd_up(args: argparse.Namespace) -> int:
         bag=str(args.bag or ""), rate=args.rate, mode=args.mode or "",
         record=str(args.record or ""), params_file=str(args.params_file or ""),
         namespace=args.namespace, remaps=tuple(parse_remap(r) for r in args.remap),
-        overrides=overrides,
+        overrides=overrides, foxglove=args.foxglove,
     )  # fmt: skip
     return run(plan(options), args.log_dir, one_process=args.one_process)
 
@@ -166,6 +166,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="every node in this process (multi-threaded executor)")  # fmt: skip
     up.add_argument("--record", type=Path, default=None, help="record the chain into this bag")
     up.add_argument("--log-dir", type=Path, default=Path("out/up/logs"), help="node logs")
+    up.add_argument("--foxglove", action="store_true",
+                    help="serve the topics to Foxglove (ws://127.0.0.1:8765, "
+                         "config/foxglove_bridge.yaml)")  # fmt: skip
     up.set_defaults(func=_cmd_up)
 
     monitor = sub.add_parser("monitor", help="topic rates, latency, drops, node states (live)")

@@ -68,6 +68,7 @@ class GraphOptions:
     remaps: tuple[tuple[str, str], ...] = ()
     # Follow /clock; None: with a bag (set it for `ros2 bag play --clock` beside the graph).
     use_sim_time: bool | None = None
+    foxglove: bool = False  # serve the topics to Foxglove (nodes/foxglove_bridge.py)
     # node name -> more parameters (e.g. video mode's camera parameters read from the bag)
     overrides: dict[str, dict[str, Any]] = field(default_factory=dict)
 
@@ -119,6 +120,9 @@ NODES = [
               stop_order=20),
     NodeEntry("bag_recorder", "bag_recorder", "dsposer_ros.nodes.bag_recorder:BagRecorder",
               selected=lambda o: bool(o.record), params=_recorder_params, stop_order=90),
+    NodeEntry("foxglove_bridge", "foxglove_bridge",
+              "dsposer_ros.nodes.foxglove_bridge:FoxgloveBridge",
+              selected=lambda o: o.foxglove, stop_order=95),
 ]  # fmt: skip
 
 
@@ -186,7 +190,7 @@ def options_from_launch(arguments: dict[str, str]) -> GraphOptions:
         bag=arguments.get("bag", ""), rate=float(arguments.get("rate", "") or 1.0),
         mode=arguments.get("mode", ""), record=arguments.get("record", ""),
         params_file=arguments.get("params_file", ""), namespace=arguments.get("namespace", ""),
-        remaps=remaps,
+        remaps=remaps, foxglove=arguments.get("foxglove", "").strip().lower() in ("true", "1"),
     )  # fmt: skip
 
 
@@ -201,4 +205,5 @@ LAUNCH_ARGUMENTS = {
     "namespace": ("", "namespace of the nodes (topics are absolute: move them with remaps)"),
     "remaps": ("", "space-separated FROM:=TO topic remaps for every node"),
     "use_sim_time": ("", "follow /clock: true or false (empty: true with a bag)"),
+    "foxglove": ("false", "true: serve the topics to Foxglove on ws://127.0.0.1:8765"),
 }  # fmt: skip

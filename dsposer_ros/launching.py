@@ -197,8 +197,12 @@ def wait_until(predicate: Any, timeout_s: float, period_s: float = 0.05) -> bool
 
 def node_command(node: Any) -> list[str]:
     """A graph.PlannedNode as a command line: its config file, then the run's parameter file,
-    then the run's parameters (later ones win), remaps and namespace."""
-    cmd = [executable(node.executable), "--ros-args"]
+    then the run's parameters (later ones win), remaps and namespace. A node whose console script
+    is not installed yet (a checkout newer than its install) runs as `python -m` its module."""
+    try:
+        cmd = [executable(node.executable), "--ros-args"]
+    except DsposerError:
+        cmd = [sys.executable, "-m", node.node_class.partition(":")[0], "--ros-args"]
     for path in node.params_files:
         cmd += ["--params-file", str(path)]
     for key, value in node.params.items():
