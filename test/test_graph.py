@@ -104,3 +104,15 @@ def test_launch_description_with_launch_installed() -> None:
     description = load_launch_file().generate_launch_description()
     names = {getattr(a, "name", None) for a in description.entities}
     assert {"bag", "mode", "params_file", "namespace", "remaps"} <= names
+
+
+def test_foxglove_adds_the_bridge_on_loopback() -> None:
+    assert "foxglove_bridge" not in {n.name for n in plan(GraphOptions(bag="b"))}
+    nodes = {n.name: n for n in plan(GraphOptions(bag="b", foxglove=True))}
+    bridge = nodes["foxglove_bridge"]
+    assert bridge.params_files == [REPO_ROOT / "config" / "foxglove_bridge.yaml"]
+    assert bridge.params == {"use_sim_time": True}  # log times on the bag's clock
+    config = yaml.safe_load(bridge.params_files[0].read_text())["/**"]["ros__parameters"]
+    assert config["host"] == "127.0.0.1"
+    launched = load_launch_file().launch_nodes({"foxglove": "true"})
+    assert "foxglove_bridge" in [n["executable"] for n in launched]

@@ -53,7 +53,7 @@ class FoxgloveClient:
         self.frames: list[MessageFrame] = []
         self._subscriptions: dict[int, int] = {}  # subscription id -> channel id
         self._next_id = 1
-        self._lock = threading.Lock()
+        self._lock = threading.RLock()  # predicates of wait_until may call back in
         self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()
 

@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import re
+import signal
+import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -11,6 +14,7 @@ from typing import Any
 import numpy as np
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from dsposer_msgs.msg import ImputedHandTrajectory
 from geometry_msgs.msg import PoseStamped
 from helpers.foxglove_client import FoxgloveClient
 from helpers.ros_probe import Probe, stamped
@@ -19,7 +23,7 @@ from std_msgs.msg import String
 from visualization_msgs.msg import MarkerArray
 
 from dsposer_ros.launching import NodeProcess, ProcessGraph, wait_until
-from dsposer_ros.resources import REPO_ROOT
+from dsposer_ros.resources import REPO_ROOT, find_resource
 from dsposer_ros.ros.conversions import imputed_trajectory_msg
 from dsposer_ros.ros.foxglove_live import DEFAULT_HOST, DEFAULT_PORT
 from dsposer_ros.ros.markers import imputed_hand_markers
@@ -95,7 +99,7 @@ def stamp_of(msg: Any) -> int:
 
 def test_bridge_serves_the_chain_to_a_foxglove_client(tmp_path: Path, rclpy_context: Any) -> None:
     probe = Probe(rclpy_context)
-    types = {"/hmd/pose": PoseStamped, "/hands/imputed": type(chain_messages(1)["/hands/imputed"]),
+    types = {"/hmd/pose": PoseStamped, "/hands/imputed": ImputedHandTrajectory,
              "/hands/imputed/markers": MarkerArray, "/diagnostics": DiagnosticArray}  # fmt: skip
     pubs = {topic: probe.publisher(cls, topic) for topic, cls in types.items()}
     sent: dict[str, dict[int, Any]] = {topic: {} for topic in types}
@@ -179,3 +183,53 @@ def test_config_binds_loopback_on_the_usual_port() -> None:
     config = yaml.safe_load((REPO_ROOT / "config" / "foxglove_bridge.yaml").read_text())
     params = config["/**"]["ros__parameters"]
     assert (params["host"], params["port"]) == (DEFAULT_HOST, DEFAULT_PORT) == ("127.0.0.1", 8765)
+
+
+def test_up_foxglove_serves_the_running_graph(tmp_path: Path, rclpy_context: Any) -> None:
+    """`dsposer up --foxglove` on a bundled bag: a client decodes hands and diagnostics of the
+    real nodes, equal to what a DDS subscriber receives."""
+    probe = Probe(rclpy_context)
+    imputed = probe.collect(ImputedHandTrajectory, "/hands/imputed", wait=False)
+    params = tmp_path / "free_port.yaml"
+    params.write_text("foxglove_bridge:\n  ros__parameters:\n    port: 0\n")
+    cmd = [sys.executable, "-m", "dsposer_ros.cli", "up", "--foxglove",
+           "--bag", str(find_resource("bags/bandai_test_walk")), "--params-file", str(params),
+           "--log-dir", str(tmp_path / "logs")]  # fmt: skip
+    up = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    lines: list[str] = []
+    assert up.stdout is not None
+    threading.Thread(target=lambda: lines.extend(up.stdout), daemon=True).start()
+    wanted = ("/hands/imputed", "/hands/imputed/markers", "/diagnostics")
+    try:
+        url = []
+        assert wait_until(lambda: url.extend(URL_LINE.findall("".join(lines))) or url, 60.0), (
+            "".join(lines)
+        )
+        with FoxgloveClient(url[0][0]) as client:
+            assert client.wait_until(lambda: set(wanted) <= client.topics(), 30.0), lines
+            for topic in wanted:
+                client.subscribe(topic)
+
+            def arrived() -> bool:
+                imputation = [s for m in client.decoded("/diagnostics") for s in m.status
+                              if s.name == "/imputation"]  # fmt: skip
+                return bool(imputation) and all(client.decoded(t) for t in wanted[:2])
+
+            assert probe.spin_until(arrived, 60.0), "".join(lines)
+            markers = client.decoded("/hands/imputed/markers")
+            assert {m.header.frame_id for a in markers for m in a.markers} == {"world"}
+            # The same windows reach a DDS subscriber (the probe) and the Foxglove client.
+            both = lambda: {stamp_of(m) for m in imputed} & {  # noqa: E731
+                stamp_of(m) for m in client.decoded("/hands/imputed")
+            }
+            assert probe.spin_until(both, 20.0), (len(imputed), "".join(lines))
+            windows = {stamp_of(m): m for m in imputed}
+            served = client.decoded("/hands/imputed")
+            assert all(windows[stamp_of(m)] == m for m in served if stamp_of(m) in windows)
+        up.send_signal(signal.SIGINT)
+        assert up.wait(timeout=30) == 0, "".join(lines)
+    finally:
+        if up.poll() is None:
+            up.kill()
+        probe.close()
+    assert "Traceback" not in "".join(lines)
