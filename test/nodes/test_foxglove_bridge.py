@@ -218,10 +218,12 @@ def test_up_foxglove_serves_the_running_graph(tmp_path: Path, rclpy_context: Any
             assert probe.spin_until(arrived, 60.0), "".join(lines)
             markers = client.decoded("/hands/imputed/markers")
             assert {m.header.frame_id for a in markers for m in a.markers} == {"world"}
+
             # The same windows reach a DDS subscriber (the probe) and the Foxglove client.
-            both = lambda: {stamp_of(m) for m in imputed} & {  # noqa: E731
-                stamp_of(m) for m in client.decoded("/hands/imputed")
-            }
+            def both() -> set[int]:
+                served = {stamp_of(m) for m in client.decoded("/hands/imputed")}
+                return {stamp_of(m) for m in imputed} & served
+
             assert probe.spin_until(both, 20.0), (len(imputed), "".join(lines))
             windows = {stamp_of(m): m for m in imputed}
             served = client.decoded("/hands/imputed")
