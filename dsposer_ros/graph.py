@@ -51,7 +51,7 @@ TOPICS = [
 ]
 RECORDED_TOPICS = [
     "/hmd/pose", "/ground_truth/hands", "/ground_truth/body", "/hands/observations",
-    "/hands/imputed", "/diagnostics",
+    "/hands/imputed", "/hands/imputed/markers", "/diagnostics",
 ]  # fmt: skip
 
 

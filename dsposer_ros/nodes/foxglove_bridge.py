@@ -21,10 +21,12 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from dsposer_ros.errors import DsposerError
+from dsposer_ros.resources import find_resource
 from dsposer_ros.ros.diagnostics import DiagnosticsReporter
 from dsposer_ros.ros.foxglove_live import (
     DEFAULT_HOST,
     DEFAULT_PORT,
+    LAYOUT,
     FoxgloveLiveServer,
     TopicFilter,
 )
@@ -91,6 +93,10 @@ class FoxgloveBridge(Node):
             f"{'topics matching ' + ', '.join(patterns) if patterns else 'every topic'}"
         )
         self.diagnostics.set_value("url", self._server.url)
+        try:
+            self.get_logger().info(f"Foxglove layout for this graph: {find_resource(LAYOUT)}")
+        except DsposerError:
+            pass  # an install without the layout still serves
         self._discover()
         steady_timer(self, period_s, self.diagnostics.guard(self._discover))
 

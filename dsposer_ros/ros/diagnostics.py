@@ -8,7 +8,8 @@ steady time, over the last RATE_WINDOW_S): `received(topic, msg)` per input mess
 calls it) and `published(topic, stamp_ns)` per output give `input rate (Hz) <topic>` and `output
 rate (Hz) <topic>`; an output whose stamp is that of a head pose received on
 `latency_reference_topic` adds `latency (ms) <topic>` (p50 / p95 / max from that head pose's
-arrival to the output: the time the node took, queueing included). `state` (a callable) gives the
+arrival to the output: the time the node took, queueing included) and `p95 latency (ms) <topic>`
+(that p95 alone, a number a plot draws). `state` (a callable) gives the
 node's state (`state` value, e.g. a lifecycle node's). Every warning and drop reason is logged the
 first time, then at most once per LOG_EVERY_S with how many happened since ("(x29 since)"), so
 bad input cannot flood the log. Under use_sim_time nothing is published before the first /clock
@@ -200,10 +201,12 @@ class DiagnosticsReporter:
                 KeyValue(key=f"{kind} rate (Hz) {topic}", value=f"{meter.rate(now):.1f}")
                 for topic, meter in sorted(meters.items())
             ]
-        values += [
-            KeyValue(key=f"latency (ms) {topic}", value=format_percentiles(w.percentiles(now)))
-            for topic, w in sorted(self._latency.items())
-        ]
+        for topic, window in sorted(self._latency.items()):
+            p = window.percentiles(now)
+            values.append(KeyValue(key=f"latency (ms) {topic}", value=format_percentiles(p)))
+            # One number a plot can draw (Foxglove plots numeric strings; the layout does).
+            p95 = "nan" if p is None else f"{p.p95 * 1000:.1f}"
+            values.append(KeyValue(key=f"p95 latency (ms) {topic}", value=p95))
         return values
 
     def publish(self) -> None:

@@ -24,6 +24,7 @@ DEFAULT_HOST = "127.0.0.1"  # this machine only: the protocol has no authenticat
 DEFAULT_PORT = 8765  # foxglove_bridge's
 MESSAGE_ENCODING = "cdr"
 SCHEMA_ENCODING = "ros2msg"
+LAYOUT = "config/foxglove/dsposer_layout.json"  # skeleton, hands, sigma and latency plots
 
 
 class TopicFilter:

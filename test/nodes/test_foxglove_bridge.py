@@ -17,6 +17,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from dsposer_msgs.msg import ImputedHandTrajectory
 from geometry_msgs.msg import PoseStamped
 from helpers.foxglove_client import FoxgloveClient
+from helpers.foxglove_layout import diagnostic_values, load_layout, marker_namespaces
 from helpers.ros_probe import Probe, stamped
 from rclpy.serialization import deserialize_message, serialize_message
 from std_msgs.msg import String
@@ -210,14 +211,22 @@ def test_up_foxglove_serves_the_running_graph(tmp_path: Path, rclpy_context: Any
             for topic in wanted:
                 client.subscribe(topic)
 
-            def arrived() -> bool:
-                imputation = [s for m in client.decoded("/diagnostics") for s in m.status
-                              if s.name == "/imputation"]  # fmt: skip
-                return bool(imputation) and all(client.decoded(t) for t in wanted[:2])
+            # What the shipped layout plots: these values and marker namespaces of the nodes.
+            layout = load_layout()
+            plotted = diagnostic_values(layout)
+            namespaces = marker_namespaces(layout, "/hands/imputed/markers")
 
-            assert probe.spin_until(arrived, 60.0), "".join(lines)
+            def reported() -> set[tuple[str, str]]:
+                return {(s.name, kv.key) for m in client.decoded("/diagnostics")
+                        for s in m.status for kv in s.values}  # fmt: skip
+
+            def arrived() -> bool:
+                return plotted <= reported() and all(client.decoded(t) for t in wanted[:2])
+
+            assert probe.spin_until(arrived, 60.0), (plotted - reported(), "".join(lines))
             markers = client.decoded("/hands/imputed/markers")
             assert {m.header.frame_id for a in markers for m in a.markers} == {"world"}
+            assert namespaces <= {m.ns for a in markers for m in a.markers}
 
             # The same windows reach a DDS subscriber (the probe) and the Foxglove client.
             def both() -> set[int]:
