@@ -4,6 +4,7 @@
     ros2 launch dsposer_ros dsposer.launch.py mode:=device         # live: a headset driver
     ros2 launch dsposer_ros dsposer.launch.py use_sim_time:=true   # beside ros2 bag play --clock
     ... params_file:=my.yaml namespace:=user1 remaps:="/hmd/pose:=/quest/pose" record:=out/bag
+    ros2 launch dsposer_ros dsposer.launch.py foxglove:=true      # + Foxglove on 127.0.0.1:8765
 
 Every node gets config/<node>.yaml, then `params_file`, then the run's parameters. The nodes come
 from `launch_nodes`, which needs no `launch` (the tests call it where launch is not installed).

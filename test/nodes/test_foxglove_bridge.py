@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import re
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -244,3 +245,15 @@ def test_up_foxglove_serves_the_running_graph(tmp_path: Path, rclpy_context: Any
             up.kill()
         probe.close()
     assert "Traceback" not in "".join(lines)
+
+
+def test_a_taken_port_stops_the_bridge_with_an_error(tmp_path: Path) -> None:
+    with socket.socket() as taken, ProcessGraph(tmp_path / "logs") as graph:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        cmd = [sys.executable, "-m", "dsposer_ros.nodes.foxglove_bridge", "--ros-args",
+               "-p", f"port:={port}"]  # fmt: skip
+        proc = graph.start_command("foxglove_bridge", cmd)
+        assert graph.wait(proc, 30.0) == 1
+        assert f"cannot serve Foxglove on 127.0.0.1:{port}" in proc.log()
