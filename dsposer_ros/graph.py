@@ -53,7 +53,8 @@ TOPICS = [
 ]
 RECORDED_TOPICS = [
     "/hmd/pose", "/ground_truth/hands", "/ground_truth/body", "/hands/observations",
-    "/hands/imputed", "/body/pose", "/body/markers", "/tf", "/diagnostics",
+    "/hands/imputed", "/hands/imputed/markers", "/body/pose", "/body/markers", "/tf",
+    "/diagnostics",
 ]  # fmt: skip
 
 
@@ -73,6 +74,7 @@ class GraphOptions:
     headset: str = ""
     # Follow /clock; None: with a bag (set it for `ros2 bag play --clock` beside the graph).
     use_sim_time: bool | None = None
+    foxglove: bool = False  # serve the topics to Foxglove (nodes/foxglove_bridge.py)
     # node name -> more parameters (e.g. video mode's camera parameters read from the bag)
     overrides: dict[str, dict[str, Any]] = field(default_factory=dict)
 
@@ -154,6 +156,9 @@ NODES = [
               "dsposer_ros.nodes.body_generator:BodyGeneratorNode", stop_order=30),
     NodeEntry("bag_recorder", "bag_recorder", "dsposer_ros.nodes.bag_recorder:BagRecorder",
               selected=lambda o: bool(o.record), params=_recorder_params, stop_order=90),
+    NodeEntry("foxglove_bridge", "foxglove_bridge",
+              "dsposer_ros.nodes.foxglove_bridge:FoxgloveBridge",
+              selected=lambda o: o.foxglove, stop_order=95),
 ]  # fmt: skip
 
 
@@ -233,6 +238,7 @@ def options_from_launch(arguments: dict[str, str]) -> GraphOptions:
         mode=arguments.get("mode", ""), record=arguments.get("record", ""),
         params_file=arguments.get("params_file", ""), namespace=arguments.get("namespace", ""),
         remaps=remaps, headset=arguments.get("headset", ""),
+        foxglove=arguments.get("foxglove", "").strip().lower() in ("true", "1"),
     )  # fmt: skip
 
 
@@ -252,4 +258,5 @@ LAUNCH_ARGUMENTS = {
                           "ROS_SECURITY_STRATEGY=Enforce; see README)"),
     "headset": ("", "a headset driver's convention (rep103, openxr, steamvr, unity): start "
                     "headset_input to convert its poses (config/headset_input.yaml); empty: none"),
+    "foxglove": ("false", "true: serve the topics to Foxglove on ws://127.0.0.1:8765"),
 }  # fmt: skip
