@@ -81,7 +81,7 @@ def test_one_process_parameters_are_keyed_by_node(tmp_path: Path) -> None:
     assert configs["/ns/body_generator"]["ros__parameters"]["output_topic"] == "/body/pose"
     detection = configs["/ns/hand_detection"]["ros__parameters"]
     assert detection["output_topic"] == "/hands/observations"
-    assert run["/ns/bag_player"]["ros__parameters"]["flow"]["max_lead_s"] == [0.2, 1.0]
+    assert run["/ns/bag_player"]["ros__parameters"]["flow"]["max_lead_s"] == [0.2, 1.0, 1.0]
 
 
 def test_launch_file_builds_its_nodes_from_the_description() -> None:
