@@ -1,0 +1,169 @@
+"""The diffusion body generator at run time (numpy + onnxruntime): DSPoser's second stage.
+
+    gen = load_body_generator("models/body_generator")            # kind "diffusion"
+    out = gen.generate(head, imputed, offsets_m, rng)             # (B, T, ...) bodies
+    out = gen.generate(head2, imputed2, offsets_m, rng, out.context, shift=1)
+
+Per call: the conditions of the B windows are built S times (inference.body_condition, the
+guidance mode and uncertainty type chosen; "sample" and "dropout" draw anew for each sample), the
+S x B code sequences are denoised together from all-[MASK] in `steps` steps of the mask-and-replace
+sampler (inference.discrete_diffusion), one denoiser run per step, decoded by the VQ-VAE's decoder
+graph and assembled (inference.body_generator.assemble_bodies: mean rotations, FK, spread).
+
+Continuity: the returned context holds every sample's codes. Given it back with shift = frames the
+window moved, the first T - shift frames keep those codes (fixed, clean) and only the new frames
+are generated, so consecutive windows agree on the frames they share.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dsposer_ros.errors import ModelError
+from dsposer_ros.inference.body_condition import (
+    COND_DIM,
+    GUIDANCE_MODES,
+    UNCERTAINTY_TYPES,
+    condition_features,
+    select_variance,
+)
+from dsposer_ros.inference.body_generator import GeneratedBodies, assemble_bodies, default_offsets
+from dsposer_ros.inference.discrete_diffusion import MaskReplaceSchedule, generate_codes
+from dsposer_ros.inference.imputer import ImputedHands
+
+
+@dataclass(frozen=True)
+class DiffusionContext:
+    """What a window hands to the next: the codes (S, B, T) of every sample."""
+
+    codes: np.ndarray
+
+
+def _session(path: Path, threads: int) -> Any:
+    import onnxruntime as ort
+
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = threads
+    opts.inter_op_num_threads = 1
+    try:
+        return ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+    except Exception as err:  # onnxruntime raises its own exception types
+        raise ModelError(f"{path}: cannot load ONNX model ({err})") from err
+
+
+def _verified(path: Path, sha256: str | None) -> Path:
+    if not path.is_file():
+        raise ModelError(f"missing {path}")
+    if sha256 and hashlib.sha256(path.read_bytes()).hexdigest() != sha256:
+        raise ModelError(f"{path}: sha256 does not match the generator's JSON (other export)")
+    return path
+
+
+class DiffusionBodyGenerator:
+    """VQ-Diffusion over the body VQ-VAE's codes; see the module docstring."""
+
+    kind = "diffusion"
+
+    def __init__(
+        self,
+        path: str | Path,
+        meta: dict,
+        threads: int = 2,
+        steps: int | None = None,
+        samples: int | None = None,
+        guidance: str | None = None,
+        uncertainty: str | None = None,
+    ) -> None:
+        path = Path(path)
+        self.meta = meta
+        try:
+            cfg = meta["model_config"]
+            defaults = meta["defaults"]
+            self.window = int(meta["window"])
+            self.schedule = MaskReplaceSchedule(
+                int(cfg["num_steps"]), int(cfg["codebook_size"]), float(cfg["gamma_end"])
+            )
+            denoiser = _verified(path / meta["denoiser_file"], meta.get("denoiser_sha256"))
+            vq = meta["vqvae"]
+            decoder = _verified(path / vq["path"] / vq["decoder_file"], vq.get("decoder_sha256"))
+        except (KeyError, TypeError, ValueError) as err:
+            raise ModelError(f"{path}: incomplete diffusion generator config ({err})") from err
+        self.offsets_m = default_offsets(meta)
+        self.steps = int(steps if steps is not None else defaults["steps"])
+        self.samples = int(samples if samples is not None else defaults["samples"])
+        self.guidance = str(guidance if guidance is not None else defaults["guidance"])
+        self.uncertainty = str(uncertainty if uncertainty is not None else defaults["uncertainty"])
+        if self.guidance not in (*GUIDANCE_MODES, "head_only"):
+            raise ModelError(f"guidance must be one of {GUIDANCE_MODES} or head_only")
+        if self.uncertainty not in UNCERTAINTY_TYPES:
+            raise ModelError(f"uncertainty must be one of {UNCERTAINTY_TYPES}")
+        if self.steps < 1 or self.samples < 1:
+            raise ModelError(f"steps and samples must be >= 1, got {self.steps}, {self.samples}")
+        self.denoiser = _session(denoiser, threads)
+        self.decoder = _session(decoder, threads)
+
+    def conditions(
+        self, head: np.ndarray, imputed: ImputedHands, rng: np.random.Generator
+    ) -> np.ndarray:
+        """Conditions (S * B, T, 62) of the S samples (sample-major)."""
+        s = self.samples
+        head_s = np.tile(head, (s, 1, 1))
+        if self.guidance == "head_only":
+            from dsposer_ros.inference.body_condition import head_only_condition
+
+            return head_only_condition(head_s, imputed.mean.shape[-1])
+        var = select_variance(imputed.aleatoric, imputed.epistemic, self.uncertainty)
+        mean_s = np.tile(imputed.mean, (s, 1, 1, 1))
+        var_s = np.tile(var, (s, 1, 1, 1))
+        return condition_features(head_s, mean_s, var_s, self.guidance, rng)
+
+    def _fixed(self, context: Any, shift: int, n: int) -> tuple[np.ndarray | None, int]:
+        """Codes (S * B, T) to keep and how many leading frames, from the previous window."""
+        if not isinstance(context, DiffusionContext) or not 0 <= shift < self.window:
+            return None, 0
+        prev = context.codes
+        if prev.shape[0] * prev.shape[1] != n or prev.shape[-1] != self.window:
+            return None, 0  # other batch or sample count: start afresh
+        keep = self.window - shift
+        fixed = np.full((n, self.window), self.schedule.mask_token, dtype=np.int64)
+        fixed[:, :keep] = prev.reshape(n, self.window)[:, shift:]
+        return fixed, keep
+
+    def generate(
+        self,
+        head: np.ndarray,
+        imputed: ImputedHands,
+        offsets_m: np.ndarray | None = None,
+        rng: np.random.Generator | None = None,
+        context: Any = None,
+        shift: int = 0,
+    ) -> GeneratedBodies:
+        head = np.asarray(head, dtype=np.float64)
+        if head.ndim != 3 or head.shape[1] != self.window:
+            raise ModelError(f"head must be (B, {self.window}, 18), got {head.shape}")
+        rng = rng if rng is not None else np.random.default_rng()
+        b = head.shape[0]
+        n = self.samples * b
+        cond = self.conditions(head, imputed, rng)
+        if cond.shape != (n, self.window, COND_DIM):
+            raise ModelError(f"conditions {cond.shape} do not fit the window")
+
+        def denoise(tokens: np.ndarray, step: np.ndarray) -> np.ndarray:
+            feed = {"tokens": tokens, "step": step, "cond": cond}
+            return self.denoiser.run(None, feed)[0]
+
+        fixed, keep = self._fixed(context, shift, n)
+        codes = generate_codes(
+            denoise, self.schedule, (n, self.window), self.steps, rng, fixed, keep
+        )
+        body = self.decoder.run(None, {"codes": codes})[0]
+        body = body.reshape(self.samples, b, self.window, -1)
+        offsets = self.offsets_m if offsets_m is None else np.asarray(offsets_m, np.float64)
+        offsets = np.broadcast_to(offsets, (b, *self.offsets_m.shape))
+        ctx = DiffusionContext(codes.reshape(self.samples, b, self.window))
+        return assemble_bodies(body.astype(np.float64), offsets, head, ctx)
