@@ -50,6 +50,9 @@ def _session(path: Path, threads: int) -> Any:
     opts = ort.SessionOptions()
     opts.intra_op_num_threads = threads
     opts.inter_op_num_threads = 1
+    # no busy-waiting workers: on shared cores a spinning thread that loses its core stalls the
+    # next parallel section (measured: p90 of a denoiser run 9 ms spinning, 2 ms not, loaded)
+    opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
     try:
         return ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
     except Exception as err:  # onnxruntime raises its own exception types

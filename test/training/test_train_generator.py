@@ -13,36 +13,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from helpers.generator_windows import K, write_windows
 
 from dsposer_ros.inference.body_condition import COND_DIM
 from dsposer_ros.inference.discrete_diffusion import MaskReplaceSchedule
 from dsposer_ros.training import export_generator
 from dsposer_ros.training.body_diffusion import BodyDenoiser, DiffusionConfig, forward_noise
-from dsposer_ros.training.synthetic import make_windows
 from dsposer_ros.training.train_generator import main
-
-K = 512  # the committed VQ-VAE's codebook (the CLI reads it from --vqvae)
-
-
-def write_windows(path: Path, n: int, seed: int) -> Path:
-    """A generator_data-like file of synthetic windows (codes random, bodies arbitrary)."""
-    rng = np.random.default_rng(seed)
-    w = make_windows(n, 40, 9, seed=seed)
-    noise = rng.normal(0, 0.02, w.hands.shape).astype(np.float32)
-    var = rng.uniform(1e-4, 1e-2, w.hands.shape).astype(np.float32)
-    np.savez(
-        path,
-        head=w.head,
-        hands_gt=w.hands,
-        visible=w.visible,
-        mean=w.hands + noise,
-        aleatoric=var,
-        epistemic=0.5 * var,
-        codes=rng.integers(0, K, (n, 40)).astype(np.int16),
-        joints=rng.normal(0, 0.3, (n, 40, 22, 3)).astype(np.float16),
-        offsets=np.tile(rng.normal(0, 0.1, (1, 22, 3)), (n, 1, 1)).astype(np.float32),
-    )
-    return path
 
 
 @pytest.fixture(scope="module")

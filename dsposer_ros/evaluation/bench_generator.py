@@ -1,0 +1,144 @@
+"""Speed and accuracy of the body generator (a benchmark, not a test).
+
+    dsposer bench-generator --model models/body_generator --data out/generator/val.npz \
+        --out models/body_generator/bench_generator.json
+
+1. Latency of one window (B = 1) at the model's default settings, onnxruntime on --threads
+   threads, everything the node runs per window: conditions, the denoiser steps, the VQ-VAE
+   decoder, FK and assembly. p50 / p90 / p99 / mean in ms.
+2. The steps-vs-accuracy table (DSPoser Table 10): for each --steps x --samples, the MPJPE (cm)
+   of the generated bodies on the windows of --data (imputed hands as the generator was trained
+   on; each window's own bone offsets) and the one-window p50 latency of that setting.
+3. Guidance table at the default steps / samples: every guidance mode with aleatoric U, the sample
+   mode with each uncertainty type, and head only.
+Prints the tables, then one JSON line (also written to --out).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+
+from dsposer_ros.inference.body_generator import load_body_generator
+from dsposer_ros.inference.imputer import ImputedHands
+
+KEYS = ("head", "mean", "aleatoric", "epistemic", "visible", "offsets", "joints")
+
+
+def load_val(path: Path, windows: int | None) -> dict[str, np.ndarray]:
+    with np.load(path, allow_pickle=False) as f:
+        n = len(f["head"]) if windows is None else min(windows, len(f["head"]))
+        return {k: f[k][:n] for k in KEYS}
+
+
+def _imputed(data: dict, sl: slice) -> ImputedHands:
+    return ImputedHands(data["mean"][sl], data["aleatoric"][sl], data["epistemic"][sl],
+                        data["visible"][sl])  # fmt: skip
+
+
+def latency(gen, data: dict, runs: int, warmup: int) -> dict[str, float]:
+    sl = slice(0, 1)
+    head, imputed, off = data["head"][sl], _imputed(data, sl), data["offsets"][sl]
+    rng = np.random.default_rng(0)
+    for _ in range(warmup):
+        gen.generate(head, imputed, off, rng)
+    times = []
+    for _ in range(runs):
+        t0 = time.perf_counter()
+        gen.generate(head, imputed, off, rng)
+        times.append(time.perf_counter() - t0)
+    a = 1e3 * np.asarray(times)
+    return {
+        "p50_ms": float(np.percentile(a, 50)),
+        "p90_ms": float(np.percentile(a, 90)),
+        "p99_ms": float(np.percentile(a, 99)),
+        "mean_ms": float(a.mean()),
+        "runs": runs,
+    }
+
+
+def mpjpe_cm(gen, data: dict, batch: int = 128, seed: int = 0) -> float:
+    rng = np.random.default_rng(seed)
+    err, n = 0.0, 0
+    for i in range(0, len(data["head"]), batch):
+        sl = slice(i, i + batch)
+        out = gen.generate(data["head"][sl], _imputed(data, sl), data["offsets"][sl], rng)
+        d = np.linalg.norm(out.joints_m - data["joints"][sl].astype(np.float64), axis=-1)
+        err += float(d.mean(axis=(1, 2)).sum())
+        n += d.shape[0]
+    return 100 * err / max(n, 1)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description="Benchmark the body generator (latency, accuracy).")
+    p.add_argument("--model", type=Path, default=Path("models/body_generator"))
+    p.add_argument("--data", type=Path, required=True, help="windows (.npz, generator_data)")
+    p.add_argument("--windows", type=int, default=None, help="at most this many (accuracy)")
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--runs", type=int, default=300)
+    p.add_argument("--warmup", type=int, default=30)
+    p.add_argument("--steps", type=int, nargs="*", default=[1, 2, 4, 8, 16, 100])
+    p.add_argument("--samples", type=int, nargs="*", default=[1, 4], help="none: no table")
+    p.add_argument(
+        "--guidance",
+        nargs="*",
+        default=["mean", "sample", "dropout", "embedding", "sample:epistemic", "sample:total",
+                 "head_only"],
+        help="guidance[:uncertainty] rows (default uncertainty aleatoric); none: no table",
+    )  # fmt: skip
+    p.add_argument("--table-runs", type=int, default=40, help="latency runs per table row")
+    p.add_argument("--out", type=Path, default=Path("bench_generator.json"))
+    args = p.parse_args(argv)
+    data = load_val(args.data, args.windows)
+    gen = load_body_generator(args.model, threads=args.threads)
+    defaults = dict(gen.meta["defaults"])
+    report: dict = {
+        "model": str(args.model),
+        "data": str(args.data),
+        "windows": len(data["head"]),
+        "threads": args.threads,
+        "cpu": platform.processor() or platform.machine(),
+        "cpu_count": os.cpu_count(),
+        "load_avg_1min": os.getloadavg()[0],
+        "defaults": defaults,
+        "default_latency": latency(gen, data, args.runs, args.warmup),
+        "default_mpjpe_cm": mpjpe_cm(gen, data),
+    }
+    print(f"defaults {defaults}: {report['default_latency']}, "
+          f"MPJPE {report['default_mpjpe_cm']:.2f} cm")  # fmt: skip
+    rows = []
+    for samples in args.samples:
+        for steps in args.steps:
+            g = load_body_generator(args.model, threads=args.threads, steps=steps, samples=samples)
+            row = {
+                "steps": steps,
+                "samples": samples,
+                "mpjpe_cm": mpjpe_cm(g, data),
+                "p50_ms": latency(g, data, args.table_runs, 5)["p50_ms"],
+            }
+            rows.append(row)
+            print(f"| {steps} | {samples} | {row['mpjpe_cm']:.2f} | {row['p50_ms']:.1f} |")
+    report["steps_table"] = rows
+    guidance_rows = []
+    for item in args.guidance:
+        mode, _, kind = item.partition(":")
+        kind = kind or "aleatoric"
+        g = load_body_generator(args.model, threads=args.threads, guidance=mode, uncertainty=kind)
+        guidance_rows.append({"guidance": mode, "uncertainty": kind, "mpjpe_cm": mpjpe_cm(g, data)})
+        print(f"| {mode} | {kind} | {guidance_rows[-1]['mpjpe_cm']:.2f} |")
+    report["guidance_table"] = guidance_rows
+    line = json.dumps(report)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(line + "\n")
+    print(line)
+    return 0
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,28 @@
+"""bench-generator runs end to end on the committed model and ends with its JSON line."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from helpers.generator_windows import write_windows
+
+from dsposer_ros.evaluation.bench_generator import main
+
+MODEL = Path(__file__).resolve().parents[2] / "models" / "body_generator"
+
+
+def test_bench_prints_and_writes_one_json_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    data = write_windows(tmp_path / "val.npz", 3, 0)
+    out = tmp_path / "bench.json"
+    main(["--model", str(MODEL), "--data", str(data), "--threads", "1", "--runs", "3",
+          "--warmup", "1", "--table-runs", "2", "--steps", "1", "2", "--samples", "2",
+          "--guidance", "dropout:total", "head_only", "--out", str(out)])  # fmt: skip
+    last = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert last == json.loads(out.read_text())
+    assert [(r["steps"], r["samples"]) for r in last["steps_table"]] == [(1, 2), (2, 2)]
+    assert [r["guidance"] for r in last["guidance_table"]] == ["dropout", "head_only"]
+    assert last["default_latency"]["p50_ms"] > 0 and last["default_mpjpe_cm"] > 0

@@ -1,0 +1,83 @@
+"""The committed diffusion body generator through the run-time interface: shapes, finite values,
+seeded determinism, and continuity (the frames a window shares with the previous one keep their
+codes)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dsposer_ros.errors import ModelError
+from dsposer_ros.inference.body_generator import load_body_generator
+from dsposer_ros.inference.diffusion_generator import DiffusionBodyGenerator, DiffusionContext
+from dsposer_ros.inference.imputer import ImputedHands
+from dsposer_ros.training.synthetic import make_windows
+
+MODEL = Path(__file__).resolve().parents[2] / "models" / "body_generator"
+B, T = 2, 40
+
+
+def _inputs(seed: int = 0, hand_dim: int = 9) -> tuple[np.ndarray, ImputedHands]:
+    w = make_windows(B, T, hand_dim, seed=seed)
+    var = np.full(w.hands.shape, 1e-3)
+    return w.head, ImputedHands(w.hands, var, 0.5 * var, w.visible)
+
+
+@pytest.fixture(scope="module")
+def gen() -> DiffusionBodyGenerator:
+    g = load_body_generator(MODEL, threads=1, steps=2, samples=3)
+    assert isinstance(g, DiffusionBodyGenerator)
+    return g
+
+
+def test_generates_world_bodies_for_every_frame(gen: DiffusionBodyGenerator) -> None:
+    head, imputed = _inputs()
+    out = gen.generate(head, imputed, None, np.random.default_rng(0))
+    assert out.joints_m.shape == (B, T, 22, 3) and out.rotations.shape == (B, T, 22, 3, 3)
+    assert out.body.shape == (B, T, 132) and out.num_samples == 3
+    assert out.position_std_m.shape == (B, T, 22) and np.all(out.position_std_m >= 0)
+    assert np.isfinite(out.joints_m).all() and np.isfinite(out.rotations).all()
+    # the head joint sits on the headset (body_repr places the body so)
+    assert np.allclose(out.joints_m[..., 15, :], head[..., 12:15], atol=1e-4)
+    assert isinstance(out.context, DiffusionContext) and out.context.codes.shape == (3, B, T)
+
+
+def test_seeded_runs_repeat(gen: DiffusionBodyGenerator) -> None:
+    head, imputed = _inputs()
+    a = gen.generate(head, imputed, None, np.random.default_rng(7))
+    b = gen.generate(head, imputed, None, np.random.default_rng(7))
+    assert np.array_equal(a.context.codes, b.context.codes)
+    assert np.array_equal(a.joints_m, b.joints_m)
+
+
+def test_context_keeps_the_codes_of_shared_frames(gen: DiffusionBodyGenerator) -> None:
+    head, imputed = _inputs()
+    first = gen.generate(head, imputed, None, np.random.default_rng(1))
+    head2, imputed2 = _inputs(seed=3)
+    shift = 5
+    nxt = gen.generate(head2, imputed2, None, np.random.default_rng(2), first.context, shift)
+    prev, new = first.context.codes, nxt.context.codes
+    assert np.array_equal(new[..., : T - shift], prev[..., shift:])
+    # a context of another batch size is ignored, not an error
+    other = gen.generate(head2[:1], ImputedHands(*(x[:1] for x in (
+        imputed2.mean, imputed2.aleatoric, imputed2.epistemic, imputed2.observed))),
+        None, np.random.default_rng(2), first.context, shift)  # fmt: skip
+    assert other.context.codes.shape == (3, 1, T)
+
+
+@pytest.mark.parametrize("guidance", ["mean", "sample", "dropout", "embedding", "head_only"])
+def test_every_guidance_mode_and_position_only_hands(guidance: str) -> None:
+    g = load_body_generator(MODEL, threads=1, steps=1, samples=1, guidance=guidance,
+                            uncertainty="total")  # fmt: skip
+    head, imputed = _inputs(hand_dim=3)
+    out = g.generate(head, imputed, g.offsets_m, np.random.default_rng(0))
+    assert np.isfinite(out.joints_m).all() and out.num_samples == 1
+
+
+def test_bad_settings_are_model_errors() -> None:
+    with pytest.raises(ModelError):
+        load_body_generator(MODEL, guidance="loud")
+    with pytest.raises(ModelError):
+        load_body_generator(MODEL, steps=0)
