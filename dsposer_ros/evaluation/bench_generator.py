@@ -7,8 +7,9 @@
    threads, everything the node runs per window: conditions, the denoiser steps, the VQ-VAE
    decoder, FK and assembly. p50 / p90 / p99 / mean in ms.
 2. The steps-vs-accuracy table (DSPoser Table 10): for each --steps x --samples, the MPJPE (cm)
-   of the generated bodies on the windows of --data (imputed hands as the generator was trained
-   on; each window's own bone offsets) and the one-window p50 latency of that setting.
+   (with MPJVE and jitter inside the window) of the generated bodies on the windows of --data
+   (imputed hands as the generator was trained on; each window's own bone offsets) and the
+   one-window p50 latency of that setting.
 3. Guidance table at the default steps / samples: every guidance mode with aleatoric U, the sample
    mode with each uncertainty type, and head only.
 Prints the tables, then one JSON line (also written to --out).
@@ -25,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from dsposer_ros.evaluation import body_metrics as metrics
 from dsposer_ros.inference.body_generator import load_body_generator
 from dsposer_ros.inference.imputer import ImputedHands
 
@@ -32,9 +34,12 @@ KEYS = ("head", "mean", "aleatoric", "epistemic", "visible", "offsets", "joints"
 
 
 def load_val(path: Path, windows: int | None) -> dict[str, np.ndarray]:
+    """The windows of the file, or `windows` of them evenly spread over it (all takes seen)."""
     with np.load(path, allow_pickle=False) as f:
-        n = len(f["head"]) if windows is None else min(windows, len(f["head"]))
-        return {k: f[k][:n] for k in KEYS}
+        total = len(f["head"])
+        n = total if windows is None else min(windows, total)
+        idx = np.linspace(0, total - 1, n).round().astype(int)
+        return {k: f[k][idx] for k in KEYS}
 
 
 def _imputed(data: dict, sl: slice) -> ImputedHands:
@@ -63,23 +68,28 @@ def latency(gen, data: dict, runs: int, warmup: int) -> dict[str, float]:
     }
 
 
-def mpjpe_cm(gen, data: dict, batch: int = 128, seed: int = 0) -> float:
+def accuracy(gen, data: dict, batch: int = 128, seed: int = 0) -> dict[str, float]:
+    """Mean over windows of MPJPE (cm), MPJVE (cm/s) and jitter (10^2 m/s^3, with the truth's)."""
     rng = np.random.default_rng(seed)
-    err, n = 0.0, 0
+    fps = float(gen.meta.get("fps", 30.0))
+    parts: dict[str, list[np.ndarray]] = {"mpjpe_cm": [], "mpjve_cm_s": [], "jitter": []}
     for i in range(0, len(data["head"]), batch):
         sl = slice(i, i + batch)
         out = gen.generate(data["head"][sl], _imputed(data, sl), data["offsets"][sl], rng)
-        d = np.linalg.norm(out.joints_m - data["joints"][sl].astype(np.float64), axis=-1)
-        err += float(d.mean(axis=(1, 2)).sum())
-        n += d.shape[0]
-    return 100 * err / max(n, 1)
+        true = data["joints"][sl].astype(np.float64)
+        parts["mpjpe_cm"].append(metrics.mpjpe_cm(out.joints_m, true))
+        parts["mpjve_cm_s"].append(metrics.mpjve_cm_s(out.joints_m, true, fps))
+        parts["jitter"].append(metrics.jitter(out.joints_m, fps))
+    res = {k: float(np.concatenate(v).mean()) for k, v in parts.items()}
+    res["jitter_gt"] = float(metrics.jitter(data["joints"].astype(np.float64), fps).mean())
+    return res
 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description="Benchmark the body generator (latency, accuracy).")
     p.add_argument("--model", type=Path, default=Path("models/body_generator"))
     p.add_argument("--data", type=Path, required=True, help="windows (.npz, generator_data)")
-    p.add_argument("--windows", type=int, default=None, help="at most this many (accuracy)")
+    p.add_argument("--windows", type=int, default=None, help="this many, evenly spread")
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--runs", type=int, default=300)
     p.add_argument("--warmup", type=int, default=30)
@@ -108,10 +118,9 @@ def main(argv: list[str] | None = None) -> int:
         "load_avg_1min": os.getloadavg()[0],
         "defaults": defaults,
         "default_latency": latency(gen, data, args.runs, args.warmup),
-        "default_mpjpe_cm": mpjpe_cm(gen, data),
+        "default_accuracy": accuracy(gen, data),
     }
-    print(f"defaults {defaults}: {report['default_latency']}, "
-          f"MPJPE {report['default_mpjpe_cm']:.2f} cm")  # fmt: skip
+    print(f"defaults {defaults}: {report['default_latency']}, {report['default_accuracy']}")
     rows = []
     for samples in args.samples:
         for steps in args.steps:
@@ -119,19 +128,21 @@ def main(argv: list[str] | None = None) -> int:
             row = {
                 "steps": steps,
                 "samples": samples,
-                "mpjpe_cm": mpjpe_cm(g, data),
+                **accuracy(g, data),
                 "p50_ms": latency(g, data, args.table_runs, 5)["p50_ms"],
             }
             rows.append(row)
-            print(f"| {steps} | {samples} | {row['mpjpe_cm']:.2f} | {row['p50_ms']:.1f} |")
+            print(f"| {steps} | {samples} | {row['mpjpe_cm']:.2f} | {row['mpjve_cm_s']:.2f} | "
+                  f"{row['jitter']:.2f} | {row['p50_ms']:.1f} |")  # fmt: skip
     report["steps_table"] = rows
     guidance_rows = []
     for item in args.guidance:
         mode, _, kind = item.partition(":")
         kind = kind or "aleatoric"
         g = load_body_generator(args.model, threads=args.threads, guidance=mode, uncertainty=kind)
-        guidance_rows.append({"guidance": mode, "uncertainty": kind, "mpjpe_cm": mpjpe_cm(g, data)})
-        print(f"| {mode} | {kind} | {guidance_rows[-1]['mpjpe_cm']:.2f} |")
+        row = {"guidance": mode, "uncertainty": kind, **accuracy(g, data)}
+        guidance_rows.append(row)
+        print(f"| {mode} | {kind} | {row['mpjpe_cm']:.2f} | {row['jitter']:.2f} |")
     report["guidance_table"] = guidance_rows
     line = json.dumps(report)
     args.out.parent.mkdir(parents=True, exist_ok=True)
