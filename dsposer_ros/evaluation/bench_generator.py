@@ -12,6 +12,9 @@
    one-window p50 latency of that setting.
 3. Guidance table at the default steps / samples: every guidance mode with aleatoric U, the sample
    mode with each uncertainty type, and head only.
+4. Continuity: consecutive windows of one take (--continuity-shift frames apart: the file's
+   stride) generated afresh and with the previous window's context; how far they disagree on the
+   frames they share.
 Prints the tables, then one JSON line (also written to --out).
 """
 
@@ -85,6 +88,32 @@ def accuracy(gen, data: dict, batch: int = 128, seed: int = 0) -> dict[str, floa
     return res
 
 
+def continuity(gen, path: Path, shift: int, pairs: int = 200) -> dict | None:
+    """How far consecutive windows (same take, `shift` frames apart) disagree on the frames they
+    share, generated afresh and with the first window's context (cm, mean over joints, frames and
+    pairs; also at the newest shared frame). None if the file has no such pairs."""
+    with np.load(path, allow_pickle=False) as f:
+        take = f["take"]
+        first = np.flatnonzero(take[:-1] == take[1:])
+        first = first[:: max(1, len(first) // pairs)][:pairs]
+        both = np.concatenate([first, first + 1])
+        data = {k: f[k][both] for k in KEYS}
+    n, keep = len(first), gen.window - shift
+    truth = data["joints"].astype(np.float64)
+    if n == 0 or keep <= 0 or np.abs(truth[:n, shift:] - truth[n:, :keep]).max() > 0.01:
+        return None  # windows not `shift` apart
+    res: dict = {"shift": shift, "pairs": int(n)}
+    for name, reuse in (("fresh", False), ("context", True)):
+        rng = np.random.default_rng(0)
+        a = gen.generate(data["head"][:n], _imputed(data, slice(0, n)), data["offsets"][:n], rng)
+        b = gen.generate(data["head"][n:], _imputed(data, slice(n, 2 * n)), data["offsets"][n:],
+                         rng, a.context if reuse else None, shift)  # fmt: skip
+        d = np.linalg.norm(a.joints_m[:, shift:] - b.joints_m[:, :keep], axis=-1)
+        res[f"{name}_shared_cm"] = float(100 * d.mean())
+        res[f"{name}_newest_shared_cm"] = float(100 * d[:, -1].mean())
+    return res
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description="Benchmark the body generator (latency, accuracy).")
     p.add_argument("--model", type=Path, default=Path("models/body_generator"))
@@ -103,6 +132,7 @@ def main(argv: list[str] | None = None) -> int:
         help="guidance[:uncertainty] rows (default uncertainty aleatoric); none: no table",
     )  # fmt: skip
     p.add_argument("--table-runs", type=int, default=40, help="latency runs per table row")
+    p.add_argument("--continuity-shift", type=int, default=20, help="the file's window stride")
     p.add_argument("--out", type=Path, default=Path("bench_generator.json"))
     args = p.parse_args(argv)
     data = load_val(args.data, args.windows)
@@ -144,6 +174,8 @@ def main(argv: list[str] | None = None) -> int:
         guidance_rows.append(row)
         print(f"| {mode} | {kind} | {row['mpjpe_cm']:.2f} | {row['jitter']:.2f} |")
     report["guidance_table"] = guidance_rows
+    report["continuity"] = continuity(gen, args.data, args.continuity_shift)
+    print(f"continuity: {report['continuity']}")
     line = json.dumps(report)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(line + "\n")

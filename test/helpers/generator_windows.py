@@ -28,5 +28,6 @@ def write_windows(path: Path, n: int, seed: int) -> Path:
         codes=rng.integers(0, K, (n, 40)).astype(np.int16),
         joints=rng.normal(0, 0.3, (n, 40, 22, 3)).astype(np.float16),
         offsets=np.tile(rng.normal(0, 0.1, (1, 22, 3)), (n, 1, 1)).astype(np.float32),
+        take=np.array([f"synthetic_{i}" for i in range(n)]),
     )
     return path
