@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from dsposer_ros import skeleton
 from dsposer_ros.errors import ModelError
 from dsposer_ros.inference.body_generator import load_body_generator
 from dsposer_ros.inference.diffusion_generator import DiffusionBodyGenerator, DiffusionContext
@@ -40,7 +41,7 @@ def test_generates_world_bodies_for_every_frame(gen: DiffusionBodyGenerator) -> 
     assert out.position_std_m.shape == (B, T, 22) and np.all(out.position_std_m >= 0)
     assert np.isfinite(out.joints_m).all() and np.isfinite(out.rotations).all()
     # the head joint sits on the headset (body_repr places the body so)
-    assert np.allclose(out.joints_m[..., 15, :], head[..., 12:15], atol=1e-4)
+    assert np.allclose(out.joints_m[..., skeleton.HEAD, :], head[..., 12:15], atol=1e-4)
     assert isinstance(out.context, DiffusionContext) and out.context.codes.shape == (3, B, T)
 
 
