@@ -2,9 +2,9 @@
 # description: `ros2 param describe /body_generator <name>` on a native install.
 /**:
   ros__parameters:
-    # bundled: body_regressor (regression baseline) | body_generator (discrete diffusion, once
-    # committed: then the default here)
-    model: body_regressor
+    # bundled: body_generator (DSPoser: VQ-VAE + discrete diffusion, 1 step x 4 samples, ~9 ms a
+    # window on 2 cores) | body_regressor (the deterministic regression baseline, ~1.5 ms)
+    model: body_generator
     model_dir: ""                 # a model folder of your own; overrides `model`
     num_samples: 0                # samples averaged per window; 0 = the model's default
     steps: 0                      # diffusion sampling steps; 0 = the model's default
