@@ -41,6 +41,8 @@ DELEGATED = {
                         "time the body generator; steps-vs-accuracy table"),
     "bench-detection": ("dsposer_ros.detection.bench", "time hand detection per frame"),
     "bench-replay": ("dsposer_ros.evaluation.bench_replay", "time a max-rate replay (graph)"),
+    "bench-graph": ("dsposer_ros.evaluation.bench_graph",
+                    "head pose -> body latency of the live graph at 30 / 60 Hz, CPU per node"),
     "data-stats": ("dsposer_ros.data.stats", "visibility statistics of the motion data"),
     "dds-profile": ("dsposer_ros.dds_profiles",
                     "Fast DDS profile for a graph across hosts (peers, discovery server)"),
