@@ -2,8 +2,9 @@
 makes (nothing else is reachable), each side with a profile from `dsposer dds-profile`.
 
 Host A (the headset's) publishes head poses and hand observations and runs the imputation node;
-host B (a server) receives the imputed trajectories. Once with unicast discovery between the two
-peers, once through a Fast DDS discovery server on host B (networks without multicast).
+host B (a server) runs the body generator on what comes over the link and receives its bodies.
+Once with unicast discovery between the two peers, once through a Fast DDS discovery server on
+host B (networks without multicast).
 """
 
 from __future__ import annotations
@@ -36,10 +37,11 @@ HEADSET = textwrap.dedent(
     heads = node.create_publisher(PoseStamped, "/hmd/pose", qos)
     hands = node.create_publisher(HandObservations, "/hands/observations", qos)
     deadline = time.monotonic() + 40
+    # head poses go to both hosts: the imputation here and the body generator there
     while time.monotonic() < deadline and not (
-        heads.get_subscription_count() and hands.get_subscription_count()):
+        heads.get_subscription_count() >= 2 and hands.get_subscription_count()):
         rclpy.spin_once(node, timeout_sec=0.1)
-    time.sleep(0.5)
+    time.sleep(2.0)  # the windows' way to host B matches as well (volatile: none may be lost)
     for i in range(80):
         stamp = to_stamp(1_700_000_000_000_000_000 + i * 33_333_333)
         h = PoseStamped(); h.header.stamp = stamp; h.header.frame_id = "world"
@@ -58,18 +60,20 @@ HEADSET = textwrap.dedent(
 SERVER = textwrap.dedent(
     """
     import sys, time, rclpy
-    from dsposer_msgs.msg import ImputedHandTrajectory
+    from dsposer_msgs.msg import BodyPose, ImputedHandTrajectory
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     rclpy.init()
     node = rclpy.create_node("server_probe")
-    got = []
-    node.create_subscription(ImputedHandTrajectory, "/hands/imputed", got.append,
-                             QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE))
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and len(got) < 3:
+    windows, bodies = [], []
+    qos = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
+    node.create_subscription(ImputedHandTrajectory, "/hands/imputed", windows.append, qos)
+    node.create_subscription(BodyPose, "/body/pose", bodies.append, qos)
+    deadline = time.monotonic() + 80
+    while time.monotonic() < deadline and len(bodies) < 60:
         rclpy.spin_once(node, timeout_sec=0.1)
-    print("windows", len(got), [len(m.stamps) for m in got], flush=True)
-    sys.exit(0 if len(got) >= 3 else 1)
+    print("windows", len(windows), [len(m.stamps) for m in windows], "bodies", len(bodies),
+          flush=True)
+    sys.exit(0 if len(windows) >= 3 and len(bodies) >= 60 else 1)
     """
 )
 
@@ -83,20 +87,20 @@ def _env(profile: Path) -> dict[str, str]:
 
 
 @pytest.mark.parametrize("discovery", ["peers", "server"])
-def test_imputed_hands_cross_to_the_other_host(tmp_path: Path, discovery: str) -> None:
+def test_bodies_come_from_the_other_host(tmp_path: Path, discovery: str) -> None:
     (tmp_path / "headset.py").write_text(HEADSET)
     (tmp_path / "server.py").write_text(SERVER)
     with two_hosts() as hosts:
         a, b = hosts.addresses
         if discovery == "peers":
-            profiles = (peers_profile(a, [b]), peers_profile(b, [a]))
+            profiles = (peers_profile(a, [b]), peers_profile(b, [a]), peers_profile(b, [a]))
         else:
-            profiles = (client_profile(a, b), server_profile(b))
+            profiles = (client_profile(a, b), server_profile(b), client_profile(b, b))
         paths = []
-        for name, text in zip(("a.xml", "b.xml"), profiles, strict=True):
+        for name, text in zip(("a.xml", "b.xml", "b_client.xml"), profiles, strict=True):
             paths.append(tmp_path / name)
             paths[-1].write_text(text)
-        env_a, env_b = _env(paths[0]), _env(paths[1])
+        env_a, env_b, env_b_client = (_env(p) for p in paths)
         model = str(find_resource("models/hand_imputer"))
         python = sys.executable
         # host B first: with a discovery server, it is the server
@@ -108,15 +112,21 @@ def test_imputed_hands_cross_to_the_other_host(tmp_path: Path, discovery: str) -
                               "-p", f"model_dir:={model}"]),
             env=env_a, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
         )  # fmt: skip
+        generator = subprocess.Popen(
+            hosts.command(1, [python, "-m", "dsposer_ros.nodes.body_generator", "--ros-args",
+                              "-p", f"model_dir:={find_resource('models/body_regressor')}"]),
+            env=env_b_client, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        )  # fmt: skip
         headset = subprocess.Popen(hosts.command(0, [python, str(tmp_path / "headset.py")]),
                                    env=env_a, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                    text=True)  # fmt: skip
         try:
             out, _ = server.communicate(timeout=90)
         finally:
-            for p in (headset, imputation, server):
+            for p in (headset, imputation, generator, server):
                 p.terminate()
             logs = {n: p.communicate(timeout=20)[0] for n, p in
-                    (("imputation", imputation), ("headset", headset))}  # fmt: skip
+                    (("imputation", imputation), ("generator", generator),
+                     ("headset", headset))}  # fmt: skip
     assert server.returncode == 0, (out, logs)
     assert "windows" in out and "[20, 40" in out, out
