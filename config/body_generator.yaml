@@ -15,6 +15,8 @@
     world_frame: world
     body_id: wearer               # BodyPose.body_id; TF frames body_wearer, <joint>_wearer
     frame_rate_hz: 30.0           # the models' frame rate (the imputer's frames)
+    carry_ahead: 0.5              # head poses up to 0.5 periods past a window's newest frame
+                                  # are answered from it (the nearest frame); live.yaml: 0.75
     blend_frames: 5               # fade a new window's disagreement at its border over 5 frames
     history_s: 5.0                # head poses kept for windows still to come
     max_head_wait_s: 1.0          # a window waits for its head poses; dropped after 1 s of silence

@@ -5,3 +5,8 @@
 imputation:
   ros__parameters:
     stride: 1
+body_generator:
+  ros__parameters:
+    # Head poses between two model frames (60 / 90 Hz heads) get the newest body carried with the
+    # head at once, instead of waiting a period for the next frame's window.
+    carry_ahead: 0.75

@@ -103,6 +103,11 @@ class BodyStream:
     max_head_wait_s: float = 1.0  # steady time a window waits for its head poses, once stalled
     rng: np.random.Generator | None = None
     clock: Callable[[], float] = time.monotonic
+    # How far (in model periods) past a window's newest frame a head pose is answered from it,
+    # at once: 0.5 = the nearest model frame (offline, best); more (live: 0.75) answers head
+    # poses between model frames on arrival with the newest body carried with the head, instead
+    # of waiting a period for the next frame's window.
+    carry_ahead: float = 0.5
     _heads: list[HeadPose] = field(default_factory=list, init=False)  # stamp order
     _stamps: list[int] = field(default_factory=list, init=False)
     _pending: deque[_Pending] = field(default_factory=deque, init=False)
@@ -117,6 +122,10 @@ class BodyStream:
     @property
     def period_ns(self) -> int:
         return round(1e9 / self.frame_rate_hz)
+
+    @property
+    def _ahead_ns(self) -> int:
+        return int(self.carry_ahead * self.period_ns)
 
     # -- inputs ----------------------------------------------------------------------------
 
@@ -213,7 +222,7 @@ class BodyStream:
         self._window_serial += 1
         bodies = self._blend(bodies)
         self._last = bodies
-        self._answer(bodies, self._unanswered(int(bodies.stamps_ns[-1]) + self.period_ns // 2),
+        self._answer(bodies, self._unanswered(int(bodies.stamps_ns[-1]) + self._ahead_ns),
                      events)  # fmt: skip
 
     def _blend(self, bodies: WindowBodies) -> WindowBodies:
@@ -257,7 +266,7 @@ class BodyStream:
 
     def _covered(self, stamp_ns: int, bodies: WindowBodies) -> bool:
         new = self._published_ns is None or stamp_ns > self._published_ns
-        return new and stamp_ns <= int(bodies.stamps_ns[-1]) + self.period_ns // 2
+        return new and stamp_ns <= int(bodies.stamps_ns[-1]) + self._ahead_ns
 
     def _unanswered(self, up_to_ns: int) -> list[HeadPose]:
         lo = (

@@ -97,6 +97,13 @@ class BodyGeneratorNode(AutostartLifecycleNode):
             self, "frame_rate_hz", 30.0, "The models' frame rate (the imputer's frames).",
             min_value=1.0,
         )  # fmt: skip
+        self.carry_ahead = declare(
+            self, "carry_ahead", 0.5,
+            "Answer head poses up to this many model periods past a window's newest frame from "
+            "it, at once (0.5: the nearest model frame; live: 0.75, head poses between model "
+            "frames get the newest body carried with the head instead of waiting a period).",
+            min_value=0.0, max_value=1.0,
+        )  # fmt: skip
         self.blend_frames = declare(
             self, "blend_frames", 5,
             "Fade the disagreement of a new window with the body already published at its border "
@@ -152,6 +159,7 @@ class BodyGeneratorNode(AutostartLifecycleNode):
         self.stream = BodyStream(
             generator, offsets, self.frame_rate_hz, self.blend_frames, self.history_s,
             self.max_pending_windows, self.max_head_wait_s, np.random.default_rng(self.seed),
+            carry_ahead=self.carry_ahead,
         )  # fmt: skip
         self._generation = LatencyWindow(STATS_WINDOW_S)
         self.body_pub = self.create_lifecycle_publisher(BodyPose, self.output_topic, chain_qos())

@@ -160,3 +160,21 @@ def test_head_poses_no_window_covers_are_dropped() -> None:
     assert len(events.bodies) == 20
     assert events.skips == ["head pose no window answered (the imputer reset)"] * 30
     assert not events.drops
+
+
+def test_carrying_ahead_answers_head_poses_between_frames_at_once() -> None:
+    """Live: a 60 Hz head pose just after the newest model frame gets that frame's body (carried
+    with the head) when it arrives, instead of waiting for the next frame's window."""
+    outcomes = {}
+    for carry in (0.5, 0.75):
+        stream = BodyStream(StandInGenerator(), OFFSETS_M, carry_ahead=carry)
+        heads = [head(i) for i in range(40)]
+        for h in heads:
+            stream.add_head(h)
+        stream.add_window(window([h.stamp_ns for h in heads]))
+        mid = HeadPose(heads[39].stamp_ns + 16_666_667, heads[39].position, heads[39].quat_xyzw)
+        outcomes[carry] = stream.add_head(mid).bodies
+    assert outcomes[0.5] == []  # nearer the next frame: waits for its window
+    (body,) = outcomes[0.75]
+    assert body.stamp_ns == heads[39].stamp_ns + 16_666_667
+    assert body.frame_ns == heads[39].stamp_ns  # the newest frame's body, carried
