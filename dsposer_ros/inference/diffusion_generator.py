@@ -111,19 +111,24 @@ class DiffusionBodyGenerator:
         self.decoder = _session(decoder, threads)
 
     def conditions(
-        self, head: np.ndarray, imputed: ImputedHands, rng: np.random.Generator
+        self,
+        head: np.ndarray,
+        imputed: ImputedHands,
+        rng: np.random.Generator,
+        guidance: str | None = None,
     ) -> np.ndarray:
         """Conditions (S * B, T, 62) of the S samples (sample-major)."""
         s = self.samples
         head_s = np.tile(head, (s, 1, 1))
-        if self.guidance == "head_only":
+        guidance = guidance or self.guidance
+        if guidance == "head_only":
             from dsposer_ros.inference.body_condition import head_only_condition
 
             return head_only_condition(head_s, imputed.mean.shape[-1])
         var = select_variance(imputed.aleatoric, imputed.epistemic, self.uncertainty)
         mean_s = np.tile(imputed.mean, (s, 1, 1, 1))
         var_s = np.tile(var, (s, 1, 1, 1))
-        return condition_features(head_s, mean_s, var_s, self.guidance, rng)
+        return condition_features(head_s, mean_s, var_s, guidance, rng)  # type: ignore[arg-type]
 
     def _fixed(self, context: Any, shift: int, n: int) -> tuple[np.ndarray | None, int]:
         """Codes (S * B, T) to keep and how many leading frames, from the previous window."""
@@ -145,14 +150,16 @@ class DiffusionBodyGenerator:
         rng: np.random.Generator | None = None,
         context: Any = None,
         shift: int = 0,
+        guidance: str | None = None,
     ) -> GeneratedBodies:
+        """guidance: this call's mode instead of the configured one (e.g. "head_only")."""
         head = np.asarray(head, dtype=np.float64)
         if head.ndim != 3 or head.shape[1] != self.window:
             raise ModelError(f"head must be (B, {self.window}, 18), got {head.shape}")
         rng = rng if rng is not None else np.random.default_rng()
         b = head.shape[0]
         n = self.samples * b
-        cond = self.conditions(head, imputed, rng)
+        cond = self.conditions(head, imputed, rng, guidance)
         if cond.shape != (n, self.window, COND_DIM):
             raise ModelError(f"conditions {cond.shape} do not fit the window")
 
@@ -170,3 +177,17 @@ class DiffusionBodyGenerator:
         offsets = np.broadcast_to(offsets, (b, *self.offsets_m.shape))
         ctx = DiffusionContext(codes.reshape(self.samples, b, self.window))
         return assemble_bodies(body.astype(np.float64), offsets, head, ctx)
+
+    def generate_head_only(
+        self,
+        head: np.ndarray,
+        offsets_m: np.ndarray | None = None,
+        rng: np.random.Generator | None = None,
+    ) -> GeneratedBodies:
+        """Bodies from the head alone (every hand flag 0; 5 % of the training windows were so):
+        the head-only row of the evaluation. Seeded by default, so the row is reproducible."""
+        shape = (*np.shape(head)[:-1], 2, 9)
+        zeros = np.zeros(shape)
+        none = ImputedHands(zeros, zeros, zeros, np.zeros(shape[:-1], bool))
+        rng = rng if rng is not None else np.random.default_rng(0)
+        return self.generate(head, none, offsets_m, rng, guidance="head_only")

@@ -82,3 +82,14 @@ def test_bad_settings_are_model_errors() -> None:
         load_body_generator(MODEL, guidance="loud")
     with pytest.raises(ModelError):
         load_body_generator(MODEL, steps=0)
+
+
+def test_head_only_ignores_the_hands_and_repeats(gen: DiffusionBodyGenerator) -> None:
+    head, imputed = _inputs()
+    a = gen.generate_head_only(head)
+    b = gen.generate_head_only(head)  # seeded by default: the evaluation row is reproducible
+    assert np.array_equal(a.joints_m, b.joints_m) and a.joints_m.shape == (B, T, 22, 3)
+    far = ImputedHands(imputed.mean + 5.0, imputed.aleatoric, imputed.epistemic, imputed.observed)
+    c = gen.generate(head, far, None, np.random.default_rng(0), guidance="head_only")
+    assert np.array_equal(c.joints_m, a.joints_m)  # no hand reaches the model
+    assert gen.guidance != "head_only"  # the configured mode is unchanged
