@@ -15,6 +15,7 @@
     world_frame: world
     body_id: wearer               # BodyPose.body_id; TF frames body_wearer, <joint>_wearer
     frame_rate_hz: 30.0           # the models' frame rate (the imputer's frames)
+    execution_provider: cpu       # cuda / tensorrt need onnxruntime-gpu; a missing one: the CPU
     carry_ahead: 0.5              # head poses up to 0.5 periods past a window's newest frame
                                   # are answered from it (the nearest frame); live.yaml: 0.75
     blend_frames: 5               # fade a new window's disagreement at its border over 5 frames

@@ -18,6 +18,7 @@ are generated, so consecutive windows agree on the frames they share.
 from __future__ import annotations
 
 import hashlib
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -35,6 +36,7 @@ from dsposer_ros.inference.body_condition import (
 from dsposer_ros.inference.body_generator import GeneratedBodies, assemble_bodies, default_offsets
 from dsposer_ros.inference.discrete_diffusion import MaskReplaceSchedule, generate_codes
 from dsposer_ros.inference.imputer import ImputedHands
+from dsposer_ros.inference.providers import create_session
 
 
 @dataclass(frozen=True)
@@ -44,19 +46,10 @@ class DiffusionContext:
     codes: np.ndarray
 
 
-def _session(path: Path, threads: int) -> Any:
-    import onnxruntime as ort
-
-    opts = ort.SessionOptions()
-    opts.intra_op_num_threads = threads
-    opts.inter_op_num_threads = 1
+def _session(path: Path, threads: int, provider: str, on_note: Callable[[str], None] | None) -> Any:
     # no busy-waiting workers: on shared cores a spinning thread that loses its core stalls the
     # next parallel section (measured: p90 of a denoiser run 9 ms spinning, 2 ms not, loaded)
-    opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
-    try:
-        return ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
-    except Exception as err:  # onnxruntime raises its own exception types
-        raise ModelError(f"{path}: cannot load ONNX model ({err})") from err
+    return create_session(path, threads, provider, on_note, spinning=False)
 
 
 def _verified(path: Path, sha256: str | None) -> Path:
@@ -81,6 +74,8 @@ class DiffusionBodyGenerator:
         samples: int | None = None,
         guidance: str | None = None,
         uncertainty: str | None = None,
+        provider: str = "cpu",
+        on_note: Callable[[str], None] | None = None,
     ) -> None:
         path = Path(path)
         self.meta = meta
@@ -107,8 +102,8 @@ class DiffusionBodyGenerator:
             raise ModelError(f"uncertainty must be one of {UNCERTAINTY_TYPES}")
         if self.steps < 1 or self.samples < 1:
             raise ModelError(f"steps and samples must be >= 1, got {self.steps}, {self.samples}")
-        self.denoiser = _session(denoiser, threads)
-        self.decoder = _session(decoder, threads)
+        self.denoiser = _session(denoiser, threads, provider, on_note)
+        self.decoder = _session(decoder, threads, provider, None)  # one note is enough
 
     def conditions(
         self,

@@ -51,12 +51,15 @@ def resolve_providers(
 
 
 def create_session(
-    path: str | Path,
+    path: str | Path | bytes,
     threads: int = 2,
     provider: str = "cpu",
     on_note: Callable[[str], None] | None = None,
+    spinning: bool = True,
 ) -> Any:
-    """An onnxruntime InferenceSession of the model at ``path`` on the chosen provider."""
+    """An onnxruntime InferenceSession of the model at ``path`` (or its bytes) on the chosen
+    provider. spinning=False: worker threads sleep instead of busy-waiting between runs (on
+    shared cores a spinning thread that loses its core stalls the next parallel section)."""
     import onnxruntime as ort
 
     providers, note = resolve_providers(provider)
@@ -65,7 +68,11 @@ def create_session(
     opts = ort.SessionOptions()
     opts.intra_op_num_threads = threads
     opts.inter_op_num_threads = 1
+    if not spinning:
+        opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
+    model = path if isinstance(path, bytes) else str(path)
+    where = "<bytes>" if isinstance(path, bytes) else path
     try:
-        return ort.InferenceSession(str(path), opts, providers=providers)
+        return ort.InferenceSession(model, opts, providers=providers)
     except Exception as err:  # onnxruntime raises its own exception types
-        raise ModelError(f"{path}: cannot load ONNX model ({err})") from err
+        raise ModelError(f"{where}: cannot load ONNX model ({err})") from err

@@ -14,6 +14,7 @@ regressed from its own conditions.
 from __future__ import annotations
 
 import hashlib
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +31,7 @@ from dsposer_ros.inference.body_condition import (
 )
 from dsposer_ros.inference.body_generator import GeneratedBodies, assemble_bodies
 from dsposer_ros.inference.imputer import ImputedHands
+from dsposer_ros.inference.providers import create_session
 
 
 class RegressionBodyGenerator:
@@ -43,9 +45,9 @@ class RegressionBodyGenerator:
         guidance: str | None = None,
         uncertainty: str | None = None,
         verify_hash: bool = True,
+        provider: str = "cpu",
+        on_note: Callable[[str], None] | None = None,
     ) -> None:
-        import onnxruntime as ort
-
         self.path = Path(path)
         self.meta = meta
         try:
@@ -74,10 +76,7 @@ class RegressionBodyGenerator:
         digest = hashlib.sha256(blob).hexdigest()
         if verify_hash and meta.get("sha256") and digest != meta["sha256"]:
             raise ModelError(f"{onnx_path}: sha256 does not match {meta['sha256']}")
-        opts = ort.SessionOptions()
-        opts.intra_op_num_threads = threads
-        opts.inter_op_num_threads = 1
-        self.session = ort.InferenceSession(blob, opts, providers=["CPUExecutionProvider"])
+        self.session = create_session(blob, threads, provider, on_note)
 
     def conditions(
         self, head: np.ndarray, imputed: ImputedHands, rng: np.random.Generator | None = None

@@ -97,6 +97,11 @@ class BodyGeneratorNode(AutostartLifecycleNode):
             self, "frame_rate_hz", 30.0, "The models' frame rate (the imputer's frames).",
             min_value=1.0,
         )  # fmt: skip
+        self.execution_provider = declare(
+            self, "execution_provider", "cpu",
+            "onnxruntime provider: cpu, cuda, tensorrt, openvino, ...; one this onnxruntime "
+            "lacks falls back to the CPU (logged, and on /diagnostics).",
+        )  # fmt: skip
         self.carry_ahead = declare(
             self, "carry_ahead", 0.5,
             "Answer head poses up to this many model periods past a window's newest frame from "
@@ -139,7 +144,15 @@ class BodyGeneratorNode(AutostartLifecycleNode):
             "num_samples": self.num_samples, "steps": self.steps, "guidance": self.guidance,
             "uncertainty": self.uncertainty,
         }  # fmt: skip
-        return {k: v for k, v in chosen.items() if v}
+        options: dict[str, Any] = {k: v for k, v in chosen.items() if v}
+        if self.execution_provider.strip().lower() != "cpu":
+            options["provider"] = self.execution_provider
+            options["on_note"] = self._provider_note
+        return options
+
+    def _provider_note(self, text: str) -> None:
+        self.get_logger().warning(text)
+        self.diagnostics.set_value("execution provider", text)
 
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         path = Path(self.model_dir) if self.model_dir else None
@@ -183,8 +196,9 @@ class BodyGeneratorNode(AutostartLifecycleNode):
         ]  # fmt: skip
         self._expiry = steady_timer(self, 0.25, self.diagnostics.guard(self._expire))
         self.diagnostics.set_value("model", f"{path} ({generator.kind}, T_w={generator.window})")
+        shown = {k: v for k, v in self._options().items() if k != "on_note"}
         self.get_logger().info(
-            f"model {path}: {generator.kind}, T_w={generator.window}, options {self._options()}"
+            f"model {path}: {generator.kind}, T_w={generator.window}, options {shown}"
             f"{f' (ignored: {ignored})' if ignored else ''}, blend_frames={self.blend_frames}"
         )
         return TransitionCallbackReturn.SUCCESS

@@ -159,3 +159,21 @@ def test_missing_model_reports_and_keeps_serving(tmp_path, rclpy_context) -> Non
     assert values(errors[-1])["state"] == "unconfigured"
     assert "Traceback" not in node.log()
     assert node.log().count("cannot load the body generator model") >= 2
+
+
+def test_an_execution_provider_this_machine_lacks_falls_back_to_the_cpu(
+    tmp_path, rclpy_context
+) -> None:
+    probe = Probe(rclpy_context)
+    diags = probe.collect(DiagnosticArray, "/diagnostics")
+
+    def note() -> str:
+        found = [values(s).get("execution provider", "") for s in diagnostics_of(diags, NODE)]
+        return next((v for v in reversed(found) if v), "")
+
+    with ProcessGraph(tmp_path / "logs") as graph:
+        node = graph.start("body_generator", {"execution_provider": "cuda"})
+        assert probe.spin_until(lambda: bool(note()), 20), node.log()
+        assert node.popen.poll() is None
+    assert "'cuda'" in note() and "using the CPU" in note()
+    assert "active" in node.log() and "Traceback" not in node.log()
