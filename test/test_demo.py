@@ -99,7 +99,13 @@ def test_replay_as_fast_as_possible_gives_the_1x_result(tmp_path: Path) -> None:
         assert all(level < 2 for level, _ in status.values()), (rate, status)
         results[rate] = (metrics, status, *replay_outputs(out / "recorded"))
     (metrics1, status1, obs1, win1), (metrics0, status0, obs0, win0) = results[1.0], results[0.0]
-    assert status0 == status1
+    # A window reset stays on /diagnostics for 5 s of wall time: whether the last status still
+    # shows it depends on how long the run took to stop, not on what it computed.
+    def settled(status: dict) -> dict:
+        return {n: (0, "ok") if m.startswith("window reset") else (lv, m)
+                for n, (lv, m) in status.items()}  # fmt: skip
+
+    assert settled(status0) == settled(status1)
     frames = sum(1 for _ in BagReader(bag).messages(["/ground_truth/hands"]))
     assert len(obs1) == frames == 92 and obs0 == obs1  # every frame answered, identically
     # 46 frames each side of the gap: windows at frames 20 and 40 of each take.
