@@ -5,7 +5,7 @@
 For each head rate: a bundled bag's head poses resampled to that rate (positions interpolated,
 orientations slerped; hands stay at 30 Hz) are replayed at 1x through the whole graph in live
 mode (config/live.yaml: a window per model frame), each node its own process, as `dsposer up`
-starts them. This process listens best effort to /clock, /hmd/pose and /body/pose and measures,
+starts them. This process listens to /clock, /hmd/pose and /body/pose and measures,
 for every body, the time from the moment the bag clock reached its head pose's stamp to its
 arrival here (steady clock); whether a body came for every head pose; the CPU each node used
 (/proc, user + system) over the replay; the drops the nodes count on /diagnostics. Prints a
@@ -49,8 +49,8 @@ def _slerp(q0: np.ndarray, q1: np.ndarray, t: float) -> np.ndarray:
     return matrix_to_quat(r0 @ step)
 
 
-def resample_bag(source: Path, target: Path, head_hz: float) -> int:
-    """Copy the played topics of `source`, /hmd/pose resampled to head_hz; returns head poses."""
+def resample_bag(source: Path, target: Path, head_hz: float) -> list[int]:
+    """Copy the played topics of `source`, /hmd/pose resampled to head_hz; -> the head stamps."""
     from geometry_msgs.msg import PoseStamped
     from rclpy.serialization import deserialize_message, serialize_message
 
@@ -73,12 +73,12 @@ def resample_bag(source: Path, target: Path, head_hz: float) -> int:
         grid = np.zeros(0, dtype=np.int64)
         out += [("/hmd/pose", "geometry_msgs/msg/PoseStamped", log, serialize_message(msg))
                 for log, msg in heads]  # fmt: skip
-    played = len(out) - len(others)
+    played = [int(x) for x in stamps] if not grid.size else []
     for t in grid:
         i = min(int(np.searchsorted(stamps, t, side="right")) - 1, len(stamps) - 2)
         if stamps[i + 1] - stamps[i] > 2 * period:
             continue  # a gap between takes stays a gap
-        played += 1
+        played.append(int(t))
         a, b = heads[i][1], heads[i + 1][1]
         w = (t - stamps[i]) / max(stamps[i + 1] - stamps[i], 1)
         msg = PoseStamped()
@@ -113,7 +113,7 @@ def cpu_seconds(pid: int) -> float:
 
 
 class BodyWatch:
-    """This process on the graph: /clock, head poses and bodies, raw (no deserialisation)."""
+    """This process on the graph: /clock, head poses and bodies (raw: no deserialisation)."""
 
     def __init__(self) -> None:
         import rclpy
@@ -135,7 +135,9 @@ class BodyWatch:
         self._context = Context()
         rclpy.init(context=self._context)
         self.node = rclpy.create_node(f"bench_graph_{os.getpid()}", context=self._context)
-        qos = QoSProfile(depth=2000, reliability=ReliabilityPolicy.BEST_EFFORT)
+        # reliable, deep: a best-effort listener here lost up to 7 % of bodies and head poses in
+        # the bursts of a window's bodies, which would read as bodies the graph never made
+        qos = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
 
         def on_clock(msg: Any) -> None:
             self.clock.tick(msg.clock.sec * 10**9 + msg.clock.nanosec, time.monotonic())
@@ -199,7 +201,7 @@ def bench_rate(bag: Path, head_hz: float, out_dir: Path) -> dict[str, Any]:
 
     apply_dds_environment()
     played = out_dir / f"bag_{head_hz:g}hz"
-    n_heads = resample_bag(bag, played, head_hz)
+    head_stamps = set(resample_bag(bag, played, head_hz))
     live = find_resource("config/live.yaml")
     nodes = plan(GraphOptions(bag=str(played), rate=1.0, mode="simulated_fov",
                               params_file=str(live)))  # fmt: skip
@@ -207,8 +209,15 @@ def bench_rate(bag: Path, head_hz: float, out_dir: Path) -> dict[str, Any]:
     graph = ProcessGraph(out_dir / f"logs_{head_hz:g}hz")
     load_before = os.getloadavg()
     try:
-        procs = {n.name: graph.start_command(n.name, node_command(n)) for n in nodes}
-        player = procs["bag_player"]
+        graph_nodes = [n for n in nodes if n.name != "bag_player"]
+        procs = {n.name: graph.start_command(n.name, node_command(n)) for n in graph_nodes}
+        # the player last, once this process hears the body generator (what is published
+        # before both ends have matched is lost, and would read as bodies never made)
+        if not wait_until(lambda: watch.node.count_publishers("/body/pose") > 0, 60):
+            raise SystemExit(f"bench-graph: no /body/pose publisher; logs in {graph.log_dir}")
+        time.sleep(1.0)
+        (player_node,) = [n for n in nodes if n.name == "bag_player"]
+        player = procs["bag_player"] = graph.start_command("bag_player", node_command(player_node))
         if not wait_until(lambda: bool(watch.heads), 60):
             raise SystemExit(f"bench-graph: no head pose within 60 s; logs in {graph.log_dir}")
         cpu0 = {k: cpu_seconds(p.pid) for k, p in procs.items()}
@@ -216,13 +225,12 @@ def bench_rate(bag: Path, head_hz: float, out_dir: Path) -> dict[str, Any]:
         graph.wait(player, timeout_s=600)
         wall = time.monotonic() - t0
         cpu1 = {k: cpu_seconds(p.pid) for k, p in procs.items() if k != "bag_player"}
-        wait_until(lambda: len(watch.bodies) >= len(watch.heads), 5)
+        wait_until(lambda: len(watch.bodies) >= len(head_stamps), 5)
     finally:
         for proc in reversed(graph.processes):
             graph.stop(proc, timeout_s=20)
         watch.close()
     cpu = {k: (cpu1[k] - cpu0[k]) / wall for k in cpu1}
-    heads = set(watch.heads)
     bodies = {s for s, _ in watch.bodies}
     drops = {
         name: {k: v for k, v in values.items() if k.startswith(("dropped", "drop"))}
@@ -231,11 +239,12 @@ def bench_rate(bag: Path, head_hz: float, out_dir: Path) -> dict[str, Any]:
     return {
         "head_hz": head_hz,
         "bag": str(bag),
-        "head_poses_played": n_heads,
-        "head_poses_heard": len(heads),
+        "head_poses_played": len(head_stamps),
+        # heard here (this process may match the player a moment after it starts)
+        "head_poses_heard_here": len(set(watch.heads)),
         "bodies_heard": len(watch.bodies),
-        "head_poses_with_a_body": len(heads & bodies),
-        "body_for_every_head_pose": bool(heads) and heads <= bodies,
+        "head_poses_with_a_body": len(head_stamps & bodies),
+        "body_for_every_head_pose": bool(head_stamps) and head_stamps <= bodies,
         "latency_ms": _percentiles_ms(watch.latency_s),
         "cpu_cores_per_node": {k: round(v, 3) for k, v in cpu.items()},
         "cpu_cores_graph": round(sum(cpu.values()), 3),
@@ -259,8 +268,9 @@ def main(argv: list[str] | None = None) -> int:
     for r in runs:
         lat = r["latency_ms"]
         print(
-            f"{r['head_hz']:g} Hz head: {r['bodies_heard']} bodies for {r['head_poses_heard']} "
-            f"head poses (every one: {r['body_for_every_head_pose']}); latency p50 / p95 / p99 "
+            f"{r['head_hz']:g} Hz head: {r['head_poses_with_a_body']} of {r['head_poses_played']} "
+            f"head poses got a body (every one: {r['body_for_every_head_pose']}); latency p50 / "
+            f"p95 / p99 "
             f"{lat['p50']:.1f} / {lat['p95']:.1f} / {lat['p99']:.1f} ms; graph "
             f"{r['cpu_cores_graph']:.2f} cores {r['cpu_cores_per_node']}; load "
             f"{r['load_avg_before'][0]:.1f}"
