@@ -98,7 +98,9 @@ class HandTrajectoryImputer:
                              f"{hand_dim(self.hand_representation)} dims, metadata says "
                              f"{self.hand_dimensions}")
         self.dimension_names = HAND_DIMENSION_NAMES[self.hand_representation]
-        self.session = create_session(onnx_path, threads, provider, on_note)
+        # no busy-waiting workers: a spinning intra-op thread takes a core from the other nodes
+        # between windows (measured in the live graph: see README, "Live latency")
+        self.session = create_session(onnx_path, threads, provider, on_note, spinning=False)
         self._check_graph(onnx_path)
 
     def _check_graph(self, onnx_path: Path) -> None:

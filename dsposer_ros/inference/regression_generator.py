@@ -76,7 +76,7 @@ class RegressionBodyGenerator:
         digest = hashlib.sha256(blob).hexdigest()
         if verify_hash and meta.get("sha256") and digest != meta["sha256"]:
             raise ModelError(f"{onnx_path}: sha256 does not match {meta['sha256']}")
-        self.session = create_session(blob, threads, provider, on_note)
+        self.session = create_session(blob, threads, provider, on_note, spinning=False)
 
     def conditions(
         self, head: np.ndarray, imputed: ImputedHands, rng: np.random.Generator | None = None
