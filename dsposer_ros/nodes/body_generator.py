@@ -150,10 +150,6 @@ class BodyGeneratorNode(AutostartLifecycleNode):
             options["on_note"] = self._provider_note
         return options
 
-    def _provider_note(self, text: str) -> None:
-        self.get_logger().warning(text)
-        self.diagnostics.set_value("execution provider", text)
-
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         path = Path(self.model_dir) if self.model_dir else None
         try:
@@ -203,21 +199,11 @@ class BodyGeneratorNode(AutostartLifecycleNode):
         )
         return TransitionCallbackReturn.SUCCESS
 
-    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
-        self.get_logger().info("active")
-        return super().on_activate(state)
-
     def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
         self.stream = None
         return TransitionCallbackReturn.SUCCESS
 
     # -- callbacks -------------------------------------------------------------------------
-
-    def _frame_ok(self, frame_id: str) -> bool:
-        if frame_id and frame_id != self.world_frame:
-            self.diagnostics.drop("wrong frame_id", f"{frame_id!r}, expected {self.world_frame!r}")
-            return False
-        return True
 
     def _on_head(self, msg: PoseStamped) -> None:
         if self.stream is None or not self._frame_ok(msg.header.frame_id):

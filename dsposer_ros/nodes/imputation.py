@@ -95,10 +95,6 @@ class ImputationNode(AutostartLifecycleNode):
         self.diagnostics.latency_reference_topic = self.head_topic
         self.exit_code = 0
 
-    def _provider_note(self, text: str) -> None:
-        self.get_logger().warning(text)
-        self.diagnostics.set_value("execution provider", text)
-
     # -- lifecycle -------------------------------------------------------------------------
 
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
@@ -154,21 +150,11 @@ class ImputationNode(AutostartLifecycleNode):
         )
         return TransitionCallbackReturn.SUCCESS
 
-    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
-        self.get_logger().info("active")
-        return super().on_activate(state)
-
     def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
         self.imputer = None
         return TransitionCallbackReturn.SUCCESS
 
     # -- callbacks -------------------------------------------------------------------------
-
-    def _frame_ok(self, frame_id: str) -> bool:
-        if frame_id and frame_id != self.world_frame:
-            self.diagnostics.drop("wrong frame_id", f"{frame_id!r}, expected {self.world_frame!r}")
-            return False
-        return True
 
     def _on_head(self, msg: PoseStamped) -> None:
         if self.imputer is None or not self._frame_ok(msg.header.frame_id):

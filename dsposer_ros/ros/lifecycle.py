@@ -46,3 +46,23 @@ class AutostartLifecycleNode(LifecycleNode):
     def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
         self.diagnostics.error(f"lifecycle error in state {state.label}")
         return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.get_logger().info("active")
+        return super().on_activate(state)
+
+    # -- shared by the model nodes -------------------------------------------------------------
+
+    world_frame = "world"  # the frame every input must be in (nodes declare it as a parameter)
+
+    def _frame_ok(self, frame_id: str) -> bool:
+        """An empty frame_id is taken as the world; another one is dropped and counted."""
+        if frame_id and frame_id != self.world_frame:
+            self.diagnostics.drop("wrong frame_id", f"{frame_id!r}, expected {self.world_frame!r}")
+            return False
+        return True
+
+    def _provider_note(self, text: str) -> None:
+        """An onnxruntime provider fell back to the CPU: say it once, and on /diagnostics."""
+        self.get_logger().warning(text)
+        self.diagnostics.set_value("execution provider", text)
