@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import datetime
 import os
+import sys
 from dataclasses import dataclass, field
 
 import torch
@@ -61,9 +62,26 @@ def init_distributed(device: str = "auto", timeout_s: float = 300.0) -> DistCont
     return DistContext(dist.get_rank(), dist.get_world_size(), local_rank, dev, backend)
 
 
-def cleanup(ctx: DistContext) -> None:
+def cleanup(ctx: DistContext, finished: bool = True) -> None:
+    """Leave the process group; after a finished run, once every rank is done (so no rank tears
+    gloo down while rank 0 still saves). After an error, leave at once: a failed rank would never
+    reach the barrier."""
     if ctx.distributed and dist.is_initialized():
+        if finished:
+            dist.barrier()
         dist.destroy_process_group()
+
+
+def exit_process(code: int) -> None:
+    """End a trainer run from ``__main__``. Under torchrun, skip the interpreter's teardown: with
+    torch 2.13 a gloo rank that has left its process group still aborts in C++ static destructors
+    about one run in twenty ("terminate called without an active exception", exit -6), after its
+    work is saved, and torchrun then reports the whole run as failed. Files are closed by then."""
+    if int(os.environ.get("WORLD_SIZE", "1")) > 1:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    sys.exit(code)
 
 
 def shard(global_batch: Tensor, ctx: DistContext, dim: int = 0) -> Tensor:

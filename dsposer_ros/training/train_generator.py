@@ -39,6 +39,7 @@ from dsposer_ros.training.distributed import (
     all_reduce_max,
     all_reduce_mean,
     cleanup,
+    exit_process,
     init_distributed,
     shard,
     unwrap,
@@ -311,12 +312,14 @@ def main(argv: list[str] | None = None) -> int:
         args.out.mkdir(parents=True, exist_ok=True)
     if args.batch % ctx.world_size:
         raise SystemExit(f"--batch {args.batch} must be divisible by the world size")
+    finished = False
     try:
         train(args, ctx)
+        finished = True
     finally:
-        cleanup(ctx)
+        cleanup(ctx, finished)
     return 0
 
 
 if __name__ == "__main__":
-    main()
+    exit_process(main())

@@ -35,6 +35,7 @@ from dsposer_ros.training.distributed import (
     all_reduce_max,
     all_reduce_mean,
     cleanup,
+    exit_process,
     init_distributed,
     shard,
     unwrap,
@@ -309,12 +310,14 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit(
             f"--batch {args.batch} must be divisible by the world size {ctx.world_size}"
         )
+    finished = False
     try:
         train(args, ctx)
+        finished = True
     finally:
-        cleanup(ctx)
+        cleanup(ctx, finished)
     return 0
 
 
 if __name__ == "__main__":
-    main()
+    exit_process(main())
