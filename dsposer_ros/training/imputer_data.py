@@ -48,6 +48,10 @@ class Batch:
             )
         )
 
+    def to(self, device: torch.device) -> Batch:
+        fields = ("head", "hands", "visible", "prior", "gap")
+        return Batch(*(getattr(self, f).to(device) for f in fields))
+
     def __len__(self) -> int:
         return int(self.head.shape[0])
 

@@ -135,11 +135,13 @@ def sinusoidal_encoding(length: int, d: int) -> Tensor:
 
 
 def beta_nll_loss(mean: Tensor, var: Tensor, target: Tensor, weight: Tensor | None = None,
-                  beta: float = 0.5) -> Tensor:
+                  beta: float = 0.5, total_weight: Tensor | None = None) -> Tensor:
     """beta-NLL (Seitzer et al. 2022; DSPoser Eq. 2-3), averaged over weighted elements.
 
     sg(var^beta) * (log var / 2 + (mean - target)^2 / (2 var)); beta = 0 is the plain Gaussian NLL
     (without the constant log(2 pi)/2). weight broadcasts to mean's shape (1 = counts, 0 = ignore).
+    total_weight: the denominator instead of this batch's weight sum (data-parallel training
+    divides a rank's share by the whole batch's count).
     """
     nll = 0.5 * torch.log(var) + 0.5 * (mean - target) ** 2 / var
     if beta > 0:
@@ -147,7 +149,8 @@ def beta_nll_loss(mean: Tensor, var: Tensor, target: Tensor, weight: Tensor | No
     if weight is None:
         return nll.mean()
     weight = weight.expand_as(nll)
-    return (nll * weight).sum() / weight.sum().clamp_min(1.0)
+    denominator = weight.sum() if total_weight is None else total_weight
+    return (nll * weight).sum() / denominator.clamp_min(1.0)
 
 
 def decompose_uncertainty(member_mean: Tensor, member_var: Tensor

@@ -9,6 +9,11 @@ from a mixture of regimes (signals.visibility_regimes) or is the paper's 90 deg 
 --data synthetic for smoke runs. Writes DIR/ckpt.pt (self-describing: model config, training
 arguments, normalisation, canonicalisation, prior, step, optimiser state) and DIR/log.jsonl;
 re-running with the same --out resumes from DIR/ckpt.pt.
+
+Data-parallel under torchrun (training.distributed): every rank draws the same global batch
+(members x --batch windows, augmentation and visibility seeded alike) and trains on its share of
+each member's windows; the loss is normalised by the global count of supervised elements, so a
+step is the one a single process takes on the whole batch. Only rank 0 evaluates, logs and saves.
 """
 
 from __future__ import annotations
@@ -29,6 +34,18 @@ from dsposer_ros.inference.hand_window import (
     hand_dim,
 )
 from dsposer_ros.training.augment import AugmentConfig, TakeSampler
+from dsposer_ros.training.distributed import (
+    DistContext,
+    all_reduce_max,
+    all_reduce_mean,
+    all_reduce_sum,
+    cleanup,
+    exit_process,
+    init_distributed,
+    shard,
+    unwrap,
+    wrap_model,
+)
 from dsposer_ros.training.imputer_data import (
     Batch,
     Preparation,
@@ -187,6 +204,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "checkpoint's step; --max-minutes is then this run's training time")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto")
     return p
 
 
@@ -194,7 +212,7 @@ SHAPING_ARGS = ("data", "hand_repr", "window", "stride", "synthetic_n", "seed", 
                 "regimes", "no_augment", "subtract_z")
 
 
-def setup(args: argparse.Namespace, ckpt: dict | None
+def setup(args: argparse.Namespace, ckpt: dict | None, ctx: DistContext
           ) -> tuple[ImputerConfig, Preparation, TrainBatches, dict[str, Batch]]:
     d = hand_dim(args.hand_repr)
     t0 = time.time()
@@ -221,22 +239,44 @@ def setup(args: argparse.Namespace, ckpt: dict | None
                             else ())
     vh, vg, vpose = val_windows(args)
     val = {r: prep.batch(vh, vg, val_visibility(vpose, vg, r)) for r in ("cone90", "mixed")}
-    print(f"train {len(sampler.lengths)} takes ({int(sampler.lengths.sum())} frames), val "
-          f"{len(vh)} windows, loaded in {time.time() - t0:.0f}s")
+    if ctx.is_main:
+        print(f"train {len(sampler.lengths)} takes ({int(sampler.lengths.sum())} frames), val "
+              f"{len(vh)} windows, loaded in {time.time() - t0:.0f}s")
     return cfg, prep, train, val
 
 
-def main(argv: list[str] | None = None) -> None:
+def my_share(head: np.ndarray, hands: np.ndarray, vis: np.ndarray, members: int,
+             ctx: DistContext) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """This rank's share of every member's windows of a global batch (members * B windows)."""
+    keep = shard(torch.arange(len(head)).view(members, -1), ctx, dim=1).reshape(-1).numpy()
+    return head[keep], hands[keep], vis[keep]
+
+
+def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    ctx = init_distributed(args.device)
+    if ctx.is_main:
+        args.out.mkdir(parents=True, exist_ok=True)
+    if args.batch % ctx.world_size:
+        raise SystemExit(f"--batch {args.batch} must be divisible by the world size")
+    finished = False
+    try:
+        train(args, ctx)
+        finished = True
+    finally:
+        cleanup(ctx, finished)
+    return 0
+
+
+def train(args: argparse.Namespace, ctx: DistContext) -> None:
     torch.set_num_threads(args.threads)
-    args.out.mkdir(parents=True, exist_ok=True)
     ckpt_path = args.out / CKPT_NAME
     ckpt = torch.load(ckpt_path, weights_only=False) if ckpt_path.exists() else None
     if ckpt is not None:  # the checkpoint decides everything that shapes the model and data
         for k in SHAPING_ARGS:
             setattr(args, k, ckpt["train_args"][k])
     torch.manual_seed(args.seed)
-    cfg, prep, train, val = setup(args, ckpt)
+    cfg, prep, train, val = setup(args, ckpt, ctx)
     model = build_imputer(cfg)
     opt = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=args.weight_decay)
     step, elapsed_s = 0, 0.0
@@ -251,39 +291,53 @@ def main(argv: list[str] | None = None) -> None:
         gen.set_state(ckpt["generator"])
         train.rng = np.random.default_rng(args.seed + 7 + step)
         train.sampler.rng = np.random.default_rng(args.seed + step)
-        print(f"resumed at step {step}")
+        if ctx.is_main:
+            print(f"resumed at step {step}")
     origin = (step, elapsed_s) if args.restart_schedule else (0, 0.0)
-    print(f"model: {model.num_params() / 1e6:.2f} M parameters ({cfg.n_members} members, "
-          f"{args.formulation}, regimes {args.regimes})")
+    if ctx.is_main:
+        print(f"model: {model.num_params() / 1e6:.2f} M parameters ({cfg.n_members} members, "
+              f"{args.formulation}, regimes {args.regimes}), world size {ctx.world_size}")
+    net = wrap_model(model, ctx)
 
     def save() -> None:
+        if not ctx.is_main:
+            return
         torch.save({"model": model.state_dict(), "optimizer": opt.state_dict(), "step": step,
                     "elapsed_s": elapsed_s + time.time() - t_start,
                     "model_config": cfg.to_dict(), "train_args": {
                         k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},
                     "normalisation": prep.norm.to_dict(), "canonicalisation": prep.canon.to_dict(),
                     "prior_offsets": prep.prior_offsets.tolist(),
-                    "hand_repr": args.hand_repr, "generator": gen.get_state()},
+                    "hand_repr": args.hand_repr, "generator": gen.get_state(),
+                    "world_size": ctx.world_size},
                    ckpt_path.with_suffix(".tmp"))
         ckpt_path.with_suffix(".tmp").replace(ckpt_path)
 
-    log = (args.out / "log.jsonl").open("a")
+    log = (args.out / "log.jsonl").open("a") if ctx.is_main else None
     m = cfg.n_members
+    b = args.batch // ctx.world_size
     t_start = time.time()
-    bar = tqdm(total=args.steps, initial=step, desc="train", mininterval=5.0)
-    model.train()
+    bar = tqdm(total=args.steps, initial=step, desc="train", mininterval=5.0,
+               disable=not ctx.is_main)
+    net.train()
     while step < args.steps:
-        x = prep.batch(*train.world(m * args.batch)).view(m, args.batch)  # own batch per member
-        vis_in = x.visible
-        if not cfg.residual:
-            vis_in = reveal_spans(vis_in, args.reveal_prob, gen)
+        head, hands, vis = train.world(m * args.batch)  # own windows per member
+        if not cfg.residual:  # drawn on the global batch, so the draws do not depend on ranks
+            shown = reveal_spans(torch.from_numpy(vis).view(m, args.batch, *vis.shape[1:]),
+                                 args.reveal_prob, gen)
+            shown = shard(shown, ctx, dim=1).to(ctx.device)
+        x = prep.batch(*my_share(head, hands, vis, m, ctx)).view(m, b).to(ctx.device)
+        vis_in = x.visible if cfg.residual else shown
         hands_in = torch.where(vis_in[..., None], x.hands, 0.0)
-        mean, var = model(x.head, hands_in, vis_in, x.prior, x.gap)  # (M, B, T, 2, D)
+        mean, var = net(x.head, hands_in, vis_in, x.prior, x.gap)  # (M, B, T, 2, D)
         # residual: observed frames publish the observation, only the others can be learnt
-        weight = ~vis_in if cfg.residual else torch.ones_like(vis_in)
-        loss = beta_nll_loss(mean, var, x.hands, weight[..., None].float(), beta=args.beta)
+        weight = (~vis_in if cfg.residual else torch.ones_like(vis_in))[..., None].float()
+        # normalised by the global count, times the world size: DDP averages the gradients
+        total = all_reduce_sum(weight.expand_as(mean).sum()) / ctx.world_size
+        loss = beta_nll_loss(mean, var, x.hands, weight, beta=args.beta, total_weight=total)
+        elapsed = all_reduce_max(elapsed_s + time.time() - t_start)
         for g in opt.param_groups:
-            g["lr"] = lr_at(step, args, elapsed_s + time.time() - t_start, origin)
+            g["lr"] = lr_at(step, args, elapsed, origin)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
@@ -291,24 +345,27 @@ def main(argv: list[str] | None = None) -> None:
         step += 1
         bar.update(1)
         bar.set_postfix(loss=f"{loss.item():.3f}", refresh=False)
-        timed_out = (args.max_minutes is not None
-                     and elapsed_s - origin[1] + time.time() - t_start > 60 * args.max_minutes)
+        timed_out = args.max_minutes is not None and elapsed - origin[1] > 60 * args.max_minutes
         if step % args.eval_every == 0 or step == args.steps or timed_out:
-            rec = {"step": step, "loss": loss.item(), "lr": opt.param_groups[0]["lr"],
-                   "elapsed_s": round(elapsed_s + time.time() - t_start, 1)}
-            for regime, data in val.items():
-                rec.update({f"val_{regime}_{k}": v
-                            for k, v in evaluate(model, data, prep.norm).items()})
-            log.write(json.dumps(rec) + "\n")
-            log.flush()
-            tqdm.write(json.dumps(rec))
-            save()
+            rec = {"step": step, "loss": all_reduce_mean(loss.item()),
+                   "lr": opt.param_groups[0]["lr"], "elapsed_s": round(elapsed, 1)}
+            if ctx.is_main:
+                for regime, data in val.items():
+                    rec.update({f"val_{regime}_{k}": v
+                                for k, v in evaluate(unwrap(net), data, prep.norm).items()})
+                log.write(json.dumps(rec) + "\n")
+                log.flush()
+                tqdm.write(json.dumps(rec))
+                save()
         if timed_out:
-            tqdm.write(f"stopping at step {step}: --max-minutes reached")
+            if ctx.is_main:
+                tqdm.write(f"stopping at step {step}: --max-minutes reached")
             break
     bar.close()
     save()
+    if log is not None:
+        log.close()
 
 
 if __name__ == "__main__":
-    main()
+    exit_process(main())

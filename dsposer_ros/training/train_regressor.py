@@ -12,6 +12,9 @@ DIR/ckpt.pt (self-describing: config, loss weights, training arguments, normalis
 model's buffers, step, optimiser and generator states) and DIR/log.jsonl; re-running with the same
 --out resumes from DIR/ckpt.pt, on the checkpoint's LR schedule or, with --resume-schedule
 restart, on a new warm-up and cosine over this run's --max-minutes (as train_vqvae).
+
+Data-parallel under torchrun (training.distributed): every rank draws the same global batch and
+its conditions, and trains on its share; only rank 0 evaluates, logs and saves.
 """
 
 from __future__ import annotations
@@ -34,6 +37,17 @@ from dsposer_ros.inference.body_condition import (
 )
 from dsposer_ros.training.body_regressor import BodyRegressor, RegressorConfig
 from dsposer_ros.training.body_vqvae import LossWeights, forward_kinematics, reconstruction_losses
+from dsposer_ros.training.distributed import (
+    DistContext,
+    all_reduce_max,
+    all_reduce_mean,
+    cleanup,
+    exit_process,
+    init_distributed,
+    shard,
+    unwrap,
+    wrap_model,
+)
 from dsposer_ros.training.schedule import lr_at
 from dsposer_ros.training.train_vqvae import schedule_origin
 
@@ -168,6 +182,7 @@ def build_parser() -> argparse.ArgumentParser:
     # One thread: on 2 shared cores a second intra-op thread spins more than it computes.
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto")
     return p
 
 
@@ -191,8 +206,9 @@ def _weights(args: argparse.Namespace) -> LossWeights:
     )
 
 
-def train(args: argparse.Namespace) -> list[dict]:
+def train(args: argparse.Namespace, ctx: DistContext | None = None) -> list[dict]:
     """The training loop; returns the records written to log.jsonl by this call."""
+    ctx = ctx or DistContext()
     torch.set_num_threads(args.threads)
     ckpt_path = args.out / CKPT_NAME
     ckpt = torch.load(ckpt_path, weights_only=False) if ckpt_path.exists() else None
@@ -215,11 +231,12 @@ def train(args: argparse.Namespace) -> list[dict]:
     model = BodyRegressor(cfg)
     if ckpt is None:
         model.set_normalisation(*fit_normalisation(data, args))
-    print(
-        f"train {len(data['head'])} windows, val {len(val['head'])}, loaded in "
-        f"{time.time() - t0:.0f}s; model {model.num_params() / 1e6:.3f} M parameters; "
-        f"guidance {','.join(args.guidance)}"
-    )
+    if ctx.is_main:
+        print(
+            f"train {len(data['head'])} windows, val {len(val['head'])}, loaded in "
+            f"{time.time() - t0:.0f}s; model {model.num_params() / 1e6:.3f} M parameters; "
+            f"guidance {','.join(args.guidance)}; world size {ctx.world_size}"
+        )
     opt = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=args.weight_decay)
     batch_gen = torch.Generator().manual_seed(args.seed + 1)
     cond_rng = np.random.default_rng(args.seed + 2)
@@ -232,21 +249,25 @@ def train(args: argparse.Namespace) -> list[dict]:
         cond_rng.bit_generator.state = ckpt["cond_rng"]
         if "torch_rng" in ckpt:
             torch.set_rng_state(ckpt["torch_rng"])
-        print(f"resumed at step {step}")
+        if ctx.is_main:
+            print(f"resumed at step {step}")
     origin = schedule_origin(ckpt, args.resume_schedule, step, elapsed_s)
+    net = wrap_model(model, ctx)
     t_start = time.time()
 
-    def now() -> float:
-        return elapsed_s + time.time() - t_start
+    def now() -> float:  # ranks agree on the time, so on the LR and on when to stop
+        return all_reduce_max(elapsed_s + time.time() - t_start)
 
     def save() -> None:
+        if not ctx.is_main:
+            return
         tmp = ckpt_path.with_suffix(".tmp")
         torch.save(
             {
                 "model": model.state_dict(),
                 "optimizer": opt.state_dict(),
                 "step": step,
-                "elapsed_s": now(),
+                "elapsed_s": elapsed_s + time.time() - t_start,
                 "model_config": cfg.to_dict(),
                 "loss_weights": weights.to_dict(),
                 "train_args": {
@@ -256,28 +277,31 @@ def train(args: argparse.Namespace) -> list[dict]:
                 "cond_rng": cond_rng.bit_generator.state,
                 "torch_rng": torch.get_rng_state(),  # dropout
                 "schedule_origin": origin,
+                "world_size": ctx.world_size,
             },
             tmp,
         )
         tmp.replace(ckpt_path)
 
     records: list[dict] = []
-    log = (args.out / "log.jsonl").open("a")
+    log = (args.out / "log.jsonl").open("a") if ctx.is_main else None
     bar = tqdm(
         total=args.steps,
         initial=step,
         desc="train-regressor",
         mininterval=5.0,
-        disable=args.no_progress,
+        disable=args.no_progress or not ctx.is_main,
     )
     model.train()
     n = len(data["head"])
     while step < args.steps:
         idx = torch.randint(0, n, (args.batch,), generator=batch_gen).numpy()
+        # the whole global batch's conditions on every rank, so the draws do not depend on it
         cond = window_conditions(data, idx, args.guidance, args.head_only_share, cond_rng)
-        body = torch.from_numpy(data["body"][idx].astype(np.float32))
-        offsets = torch.from_numpy(data["offsets"][idx])
-        pred = model(torch.from_numpy(cond))
+        mine = shard(torch.arange(args.batch), ctx).numpy()
+        body = torch.from_numpy(data["body"][idx[mine]].astype(np.float32)).to(ctx.device)
+        offsets = torch.from_numpy(data["offsets"][idx[mine]]).to(ctx.device)
+        pred = net(torch.from_numpy(cond[mine]).to(ctx.device))
         terms = reconstruction_losses(pred, body, offsets, weights)
         loss = terms["total"]
         elapsed = now()
@@ -293,33 +317,45 @@ def train(args: argparse.Namespace) -> list[dict]:
         if step % args.eval_every == 0 or step == args.steps or timed_out:
             rec = {
                 "step": step,
-                "loss": loss.item(),
-                "position_cm": 100 * terms["position"].item(),
+                "loss": all_reduce_mean(loss.item()),
+                "position_cm": 100 * all_reduce_mean(terms["position"].item()),
                 "lr": opt.param_groups[0]["lr"],
                 "elapsed_s": round(elapsed, 1),
             }
-            for name, c in val_cond.items():
-                rec[f"val_{name}_cm"] = round(val_mpjpe_cm(model, val, c), 4)
-            log.write(json.dumps(rec) + "\n")
-            log.flush()
-            tqdm.write(json.dumps(rec))
-            save()
+            if ctx.is_main:
+                for name, c in val_cond.items():
+                    rec[f"val_{name}_cm"] = round(val_mpjpe_cm(unwrap(net), val, c), 4)
+                log.write(json.dumps(rec) + "\n")
+                log.flush()
+                tqdm.write(json.dumps(rec))
+                save()
             records.append(rec)
         if timed_out:
-            tqdm.write(f"stopping at step {step}: --max-minutes reached")
+            if ctx.is_main:
+                tqdm.write(f"stopping at step {step}: --max-minutes reached")
             break
     bar.close()
     save()
-    log.close()
+    if log is not None:
+        log.close()
     return records
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    args.out.mkdir(parents=True, exist_ok=True)
-    train(args)
+    ctx = init_distributed(args.device)
+    if ctx.is_main:
+        args.out.mkdir(parents=True, exist_ok=True)
+    if args.batch % ctx.world_size:
+        raise SystemExit(f"--batch {args.batch} must be divisible by the world size")
+    finished = False
+    try:
+        train(args, ctx)
+        finished = True
+    finally:
+        cleanup(ctx, finished)
     return 0
 
 
 if __name__ == "__main__":
-    main()
+    exit_process(main())

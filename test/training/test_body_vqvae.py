@@ -62,7 +62,10 @@ def test_quantiser_snaps_to_codes_and_resets_dead_ones() -> None:
     assert 1.0 <= float(perplexity) <= 8.0 and float(commit) >= 0
     # forward values are codebook rows; gradients pass straight through to z
     flat = zq.permute(0, 2, 1).reshape(-1, 4)
-    assert torch.cdist(flat, q.codebook).min(dim=1).values.max() < 1e-5
+    # exact distances: the matmul form cdist picks for larger inputs loses ~1e-3 to rounding
+    # on some CPUs (sqrt of a difference of squares near 0)
+    dist = torch.cdist(flat, q.codebook, compute_mode="donot_use_mm_for_euclid_dist")
+    assert dist.min(dim=1).values.max() < 1e-5
     # codes unused for a few steps (count below 1) are moved onto encoder outputs
     q.code_count[:] = 0.0
     q(z + 100.0, g)
