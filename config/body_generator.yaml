@@ -19,6 +19,10 @@
     carry_ahead: 0.5              # head poses up to 0.5 periods past a window's newest frame
                                   # are answered from it (the nearest frame); live.yaml: 0.75
     blend_frames: 5               # fade a new window's disagreement at its border over 5 frames
+    smoothing_min_cutoff_hz: 0.0  # One Euro smoothing of the joints relative to the head: off
+                                  # here (exact offline scoring); live.yaml: 1.0 (less flicker)
+    smoothing_beta: 2.0           # cut-off rises by beta x joint speed (m/s): little lag when fast
+    smoothing_derivative_cutoff_hz: 5.0
     history_s: 5.0                # head poses kept for windows still to come
     max_head_wait_s: 1.0          # a window waits for its head poses; dropped after 1 s of silence
     max_pending_windows: 8

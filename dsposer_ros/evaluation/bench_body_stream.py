@@ -1,7 +1,9 @@
 """`python -m dsposer_ros.evaluation.bench_body_stream`: the body generator node's streaming code
 (inference/body_stream.py) on a bag's head poses and the imputer's windows, no ROS: border jumps
 with and without blending, generation time per window, MPJPE of the published stream against
-/ground_truth/body. A benchmark, not a test; prints a table and a JSON line last.
+/ground_truth/body, and the jitter of the published stream against the ground truth's, with and
+without the node's output smoothing (a One Euro filter: --smoothing MIN_CUTOFF_HZ:BETA, or off).
+A benchmark, not a test; prints a table and a JSON line last.
 
 Inputs as the node gets them: head poses at the bag's rate (or 60 Hz with one between each two),
 windows from SlidingWindow + the committed imputer on the bag's simulated-FoV hands (/hands/device),
@@ -19,12 +21,14 @@ from pathlib import Path
 import numpy as np
 
 from dsposer_ros.bags.io import BagReader
+from dsposer_ros.evaluation.body_replay_report import body_metrics
 from dsposer_ros.inference.body_generator import default_offsets, load_body_generator
 from dsposer_ros.inference.body_stream import BodyStream, HeadPose, ImputedWindow
 from dsposer_ros.inference.frame_sync import Frame, SlidingWindow
 from dsposer_ros.inference.imputer import HandTrajectoryImputer
 from dsposer_ros.resources import find_resource
 from dsposer_ros.ros.conversions import hand_observations_to_numpy, pose_to_numpy, stamp_ns
+from dsposer_ros.signals.one_euro import OneEuroFilter
 
 
 @dataclass
@@ -108,9 +112,30 @@ def _truth_jumps(inputs: StreamInputs) -> np.ndarray:
     return np.linalg.norm(np.diff(joints, axis=0), axis=-1).max(-1)
 
 
+def parse_smoothing(text: str) -> OneEuroFilter | None:
+    """"off" or "MIN_CUTOFF_HZ:BETA[:DERIVATIVE_CUTOFF_HZ]" -> a fresh filter (None for off)."""
+    if text == "off":
+        return None
+    values = [float(v) for v in text.split(":")]
+    return OneEuroFilter(*values)
+
+
+def stream_quality(bodies: list, inputs: StreamInputs) -> dict:
+    """MPJPE, MPJVE and jitter of the published stream (bodies at ground-truth stamps)."""
+    scored = sorted((b.stamp_ns, b) for b in bodies if b.stamp_ns in inputs.ground_truth)
+    stamps = np.array([s for s, _ in scored], dtype=np.int64)
+    r = {"stamps_ns": stamps, "pred": np.stack([b.joints_m for _, b in scored]),
+         "truth": np.stack([inputs.ground_truth[s] for s in stamps]),
+         "std_m": np.stack([b.position_std_m for _, b in scored]), "bodies": len(bodies),
+         "truth_frames": len(inputs.ground_truth), "latency_ms": None}  # fmt: skip
+    m = body_metrics(r)
+    return {k: m[k] for k in ("mpjpe_cm", "mpjve_cm_s", "jitter", "jitter_ground_truth") if k in m}
+
+
 def bench(model: Path, bags: list[Path], blends: list[int], stride: int, head_rate_hz: int,
-          threads: int) -> dict:  # fmt: skip
+          threads: int, smoothings: list[str] = ("off",)) -> dict:  # fmt: skip
     generator = load_body_generator(model, threads=threads)
+    carry_ahead = 0.75 if stride == 1 else 0.5  # as config/live.yaml and the offline default
     offsets = default_offsets(generator.meta)
     inputs = [stream_inputs(b, head_rate_hz=head_rate_hz, stride=stride) for b in bags]
     result: dict = {
@@ -119,12 +144,15 @@ def bench(model: Path, bags: list[Path], blends: list[int], stride: int, head_ra
         "ground_truth_jump_cm": _stats(np.concatenate([_truth_jumps(i) for i in inputs]), 100),
         "blend": {},
     }  # fmt: skip
-    for blend in blends:
+    for blend, smoothing in [(b, sm) for b in blends for sm in smoothings]:
         border, inside, seconds, errors, answered, heads = [], [], [], [], 0, 0
+        quality = []
         for inp in inputs:
             stream = BodyStream(generator, offsets, blend_frames=blend,
-                                rng=np.random.default_rng(0))  # fmt: skip
+                                rng=np.random.default_rng(0), carry_ahead=carry_ahead,
+                                smoothing=parse_smoothing(smoothing))  # fmt: skip
             bodies, secs = run_stream(stream, inp)
+            quality.append(stream_quality(bodies, inp))
             border += stream.border_jumps_m
             inside += stream.inside_jumps_m
             seconds += secs
@@ -132,10 +160,13 @@ def bench(model: Path, bags: list[Path], blends: list[int], stride: int, head_ra
             heads += len(inp.heads)
             errors += [np.linalg.norm(b.joints_m - inp.ground_truth[b.stamp_ns], axis=-1).mean()
                        for b in bodies if b.stamp_ns in inp.ground_truth]  # fmt: skip
-        result["blend"][str(blend)] = {
+        key = str(blend) if smoothing == "off" else f"{blend} smoothing {smoothing}"
+        result["blend"][key] = {
             "border_jump_cm": _stats(border, 100), "inside_jump_cm": _stats(inside, 100),
             "generate_ms": _stats(seconds, 1000), "mpjpe_cm": 100 * float(np.mean(errors)),
             "bodies": answered, "head_poses": heads,
+            # per bag: jitter depends on the motion, so the ratio to the truth's is the figure
+            "stream": {b.name: q for b, q in zip(bags, quality, strict=True)},
         }  # fmt: skip
     return result
 
@@ -148,20 +179,26 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--stride", type=int, default=20)
     p.add_argument("--head-rate", type=int, default=30, choices=(30, 60))
     p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--smoothing", action="append", default=None,
+                   help='"off" or MIN_CUTOFF_HZ:BETA of the output One Euro filter (repeatable)')
     p.add_argument("--out", type=Path, default=None, help="also write the JSON here")
     a = p.parse_args(argv)
     model = a.model or find_resource("models/body_generator")
     bags = a.bag or [find_resource("bags/bandai_test_walk"), find_resource("bags/bandai_test_wave")]
     started = time.monotonic()
-    result = bench(model, bags, a.blend or [0, 5], a.stride, a.head_rate, a.threads)
+    result = bench(model, bags, a.blend or [0, 5], a.stride, a.head_rate, a.threads,
+                   a.smoothing or ["off"])
     result["wall_s"] = round(time.monotonic() - started, 1)
     print(f"{'blend':>5} {'border jump cm p50/p95/max':>28} {'inside jump cm p50/p95/max':>28} "
-          f"{'generate ms p50/p95':>20} {'MPJPE cm':>9}")  # fmt: skip
+          f"{'generate ms p50/p95':>20} {'MPJPE cm':>9}  jitter / truth per bag")  # fmt: skip
     for blend, r in result["blend"].items():
+        jit = "  ".join(f"{q.get('jitter', float('nan')):.2f}/{q.get('jitter_ground_truth', 0):.2f}"
+                        for q in r["stream"].values())
         b, i, g = r["border_jump_cm"], r["inside_jump_cm"], r["generate_ms"]
         fmt = lambda s: "/".join(f"{s.get(k, float('nan')):.2f}" for k in ("p50", "p95", "max"))  # noqa: E731
         print(f"{blend:>5} {fmt(b):>28} {fmt(i):>28} "
-              f"{g.get('p50', 0):>9.2f}/{g.get('p95', 0):<9.2f} {r['mpjpe_cm']:>9.2f}")  # fmt: skip
+              f"{g.get('p50', 0):>9.2f}/{g.get('p95', 0):<9.2f} {r['mpjpe_cm']:>9.2f}  "
+              f"{jit}")  # fmt: skip
     t = result["ground_truth_jump_cm"]
     print(f"ground truth jump cm p50/p95/max {t['p50']:.2f}/{t['p95']:.2f}/{t['max']:.2f}")
     line = json.dumps(result)

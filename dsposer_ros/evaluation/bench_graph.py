@@ -103,6 +103,22 @@ def resample_bag(source: Path, target: Path, head_hz: float) -> list[int]:
     return played
 
 
+def _model_frame_stamps(bag: Path, played: set[int], tolerance_ns: int = 1_000_000) -> set[int]:
+    """The played head stamps within 1 ms of one of the bag's own (30 Hz) head poses."""
+    from dsposer_ros.bags.io import BagReader
+    from dsposer_ros.ros.monitor_node import header_stamp_ns
+
+    with BagReader(bag) as reader:
+        own = np.array(sorted(header_stamp_ns(m.data) or 0 for m in reader.messages(["/hmd/pose"])))
+    out = set()
+    for s in played:
+        i = int(np.searchsorted(own, s))
+        near = [own[j] for j in (i - 1, i) if 0 <= j < len(own)]
+        if near and min(abs(int(x) - s) for x in near) <= tolerance_ns:
+            out.add(s)
+    return out
+
+
 def cpu_seconds(pid: int) -> float:
     """User + system CPU seconds of a process so far (0 once it is gone)."""
     try:
@@ -131,6 +147,7 @@ class BodyWatch:
         self.heads: list[int] = []
         self.bodies: list[tuple[int, float]] = []  # (head stamp, arrival steady s)
         self.latency_s: list[float] = []
+        self.latency_by_stamp: dict[int, float] = {}
         self.status: dict[str, dict[str, str]] = {}
         self._context = Context()
         rclpy.init(context=self._context)
@@ -151,6 +168,7 @@ class BodyWatch:
             self.bodies.append((stamp, now))
             if reached is not None:
                 self.latency_s.append(max(now - reached, 0.0))
+                self.latency_by_stamp[stamp] = max(now - reached, 0.0)
 
         def on_diagnostics(msg: Any) -> None:
             for s in msg.status:
@@ -202,6 +220,7 @@ def bench_rate(bag: Path, head_hz: float, out_dir: Path) -> dict[str, Any]:
     apply_dds_environment()
     played = out_dir / f"bag_{head_hz:g}hz"
     head_stamps = set(resample_bag(bag, played, head_hz))
+    model_frames = _model_frame_stamps(bag, head_stamps)
     live = find_resource("config/live.yaml")
     nodes = plan(GraphOptions(bag=str(played), rate=1.0, mode="simulated_fov",
                               params_file=str(live)))  # fmt: skip
@@ -246,6 +265,12 @@ def bench_rate(bag: Path, head_hz: float, out_dir: Path) -> dict[str, Any]:
         "head_poses_with_a_body": len(head_stamps & bodies),
         "body_for_every_head_pose": bool(head_stamps) and head_stamps <= bodies,
         "latency_ms": _percentiles_ms(watch.latency_s),
+        # head poses on the model's 30 fps frames (they wait for their hands and their window)
+        # and the poses between them (answered from the newest window, carried with the head)
+        "latency_ms_model_frames": _percentiles_ms(
+            [v for k, v in watch.latency_by_stamp.items() if k in model_frames]),
+        "latency_ms_between_frames": _percentiles_ms(
+            [v for k, v in watch.latency_by_stamp.items() if k not in model_frames]),
         "cpu_cores_per_node": {k: round(v, 3) for k, v in cpu.items()},
         "cpu_cores_graph": round(sum(cpu.values()), 3),
         "replay_wall_s": round(wall, 2),

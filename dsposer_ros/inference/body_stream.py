@@ -47,6 +47,7 @@ from dsposer_ros.inference.body_window import (
     window_head_features,
 )
 from dsposer_ros.inference.imputer import ImputedHands
+from dsposer_ros.signals.one_euro import OneEuroFilter
 
 
 @dataclass(frozen=True)
@@ -108,6 +109,9 @@ class BodyStream:
     # poses between model frames on arrival with the newest body carried with the head, instead
     # of waiting a period for the next frame's window.
     carry_ahead: float = 0.5
+    # Optional causal smoothing of the published joints relative to the head joint (the head
+    # stays on the headset): independent diffusion samples flicker from frame to frame.
+    smoothing: OneEuroFilter | None = None
     _heads: list[HeadPose] = field(default_factory=list, init=False)  # stamp order
     _stamps: list[int] = field(default_factory=list, init=False)
     _pending: deque[_Pending] = field(default_factory=deque, init=False)
@@ -179,6 +183,8 @@ class BodyStream:
         self._last = None
         self._published_ns = None
         self._last_body = None
+        if self.smoothing is not None:
+            self.smoothing.reset()
 
     # -- windows ---------------------------------------------------------------------------
 
@@ -244,9 +250,11 @@ class BodyStream:
                 events.skips.append("head pose no window answered (the imputer reset)")
                 continue
             k = int(np.searchsorted(mids, pose.stamp_ns, side="left"))
-            shift = pose.position - bodies.joints_m[k, skeleton.HEAD]
+            relative = bodies.joints_m[k] - bodies.joints_m[k, skeleton.HEAD]
+            if self.smoothing is not None:
+                relative = self.smoothing(relative, pose.stamp_ns)
             body = Body(
-                pose.stamp_ns, bodies.joints_m[k] + shift, bodies.rotations[k],
+                pose.stamp_ns, pose.position + relative, bodies.rotations[k],
                 bodies.position_std_m[k], bodies.num_samples, int(bodies.stamps_ns[k]),
                 self._window_serial,
             )  # fmt: skip

@@ -40,6 +40,7 @@ from dsposer_ros.ros.lifecycle import AutostartLifecycleNode
 from dsposer_ros.ros.node_main import run_node
 from dsposer_ros.ros.params import declare, steady_timer
 from dsposer_ros.ros.qos import chain_qos, sensor_qos
+from dsposer_ros.signals.one_euro import OneEuroFilter
 
 STATS_WINDOW_S = 30.0
 
@@ -115,6 +116,21 @@ class BodyGeneratorNode(AutostartLifecycleNode):
             "into this many frames (0: off).",
             min_value=0,
         )  # fmt: skip
+        self.smoothing_min_cutoff_hz = declare(
+            self, "smoothing_min_cutoff_hz", 0.0,
+            "One Euro smoothing of the published joints relative to the head (0: off; live.yaml: "
+            "1.0): cut-off at rest in Hz. Takes out sample-to-sample flicker, adds some lag.",
+            min_value=0.0,
+        )  # fmt: skip
+        self.smoothing_beta = declare(
+            self, "smoothing_beta", 2.0,
+            "One Euro speed coefficient (s/m): the cut-off rises by beta x joint speed.",
+            min_value=0.0,
+        )  # fmt: skip
+        self.smoothing_derivative_cutoff_hz = declare(
+            self, "smoothing_derivative_cutoff_hz", 5.0,
+            "One Euro cut-off of the speed estimate (Hz).", min_value=0.1,
+        )  # fmt: skip
         self.history_s = declare(
             self, "history_s", 5.0, "Head poses kept for windows still to come (s).", min_value=0.5
         )
@@ -150,6 +166,12 @@ class BodyGeneratorNode(AutostartLifecycleNode):
             options["on_note"] = self._provider_note
         return options
 
+    def _smoothing(self) -> OneEuroFilter | None:
+        if self.smoothing_min_cutoff_hz <= 0:
+            return None
+        return OneEuroFilter(self.smoothing_min_cutoff_hz, self.smoothing_beta,
+                             self.smoothing_derivative_cutoff_hz)  # fmt: skip
+
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         path = Path(self.model_dir) if self.model_dir else None
         try:
@@ -168,7 +190,7 @@ class BodyGeneratorNode(AutostartLifecycleNode):
         self.stream = BodyStream(
             generator, offsets, self.frame_rate_hz, self.blend_frames, self.history_s,
             self.max_pending_windows, self.max_head_wait_s, np.random.default_rng(self.seed),
-            carry_ahead=self.carry_ahead,
+            carry_ahead=self.carry_ahead, smoothing=self._smoothing(),
         )  # fmt: skip
         self._generation = LatencyWindow(STATS_WINDOW_S)
         self.body_pub = self.create_lifecycle_publisher(BodyPose, self.output_topic, chain_qos())

@@ -178,3 +178,28 @@ def test_carrying_ahead_answers_head_poses_between_frames_at_once() -> None:
     (body,) = outcomes[0.75]
     assert body.stamp_ns == heads[39].stamp_ns + 16_666_667
     assert body.frame_ns == heads[39].stamp_ns  # the newest frame's body, carried
+
+
+def test_smoothing_takes_out_flicker_and_keeps_the_head_on_the_headset() -> None:
+    from dsposer_ros.signals.one_euro import OneEuroFilter
+
+    class Flicker(StandInGenerator):
+        """Each window bends the elbow the other way: a sample-to-sample flicker."""
+
+        def generate(self, *args, **kwargs):  # type: ignore[override]
+            n = len(self.calls) + 1  # the stand-in bends by bend * n: make that +-0.2 rad
+            self.bend = 0.2 * (-1) ** n / n
+            return super().generate(*args, **kwargs)
+
+    wrist = skeleton.JOINT_INDEX["left_wrist"]
+    flicker = {}
+    for smoothing in (None, OneEuroFilter(min_cutoff_hz=1.0, beta=2.0)):
+        stream = BodyStream(Flicker(), OFFSETS_M, smoothing=smoothing)
+        heads = [head(i) for i in range(120)]
+        bodies = run_offline(stream, heads, [h.stamp_ns for h in heads], stride=1)
+        assert [b.stamp_ns for b in bodies] == [h.stamp_ns for h in heads]
+        for body, pose in zip(bodies, heads, strict=True):
+            assert np.allclose(body.joints_m[skeleton.HEAD], pose.position)
+        rel = np.stack([b.joints_m[wrist] - b.joints_m[skeleton.HEAD] for b in bodies[40:]])
+        flicker[smoothing is None] = float(np.linalg.norm(np.diff(rel, axis=0), axis=-1).mean())
+    assert flicker[False] < 0.3 * flicker[True]
