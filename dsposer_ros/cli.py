@@ -43,6 +43,8 @@ DELEGATED = {
     "bench-replay": ("dsposer_ros.evaluation.bench_replay", "time a max-rate replay (graph)"),
     "bench-graph": ("dsposer_ros.evaluation.bench_graph",
                     "head pose -> body latency of the live graph at 30 / 60 Hz, CPU per node"),
+    "soak": ("dsposer_ros.evaluation.soak",
+             "an hour of the live graph at 60 Hz with faults: recovery, RSS, drops per node"),
     "data-stats": ("dsposer_ros.data.stats", "visibility statistics of the motion data"),
     "dds-profile": ("dsposer_ros.dds_profiles",
                     "Fast DDS profile for a graph across hosts (peers, discovery server)"),

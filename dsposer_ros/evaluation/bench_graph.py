@@ -115,7 +115,7 @@ def cpu_seconds(pid: int) -> float:
 class BodyWatch:
     """This process on the graph: /clock, head poses and bodies (raw: no deserialisation)."""
 
-    def __init__(self) -> None:
+    def __init__(self, name: str = "bench_graph") -> None:
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.context import Context
@@ -134,7 +134,7 @@ class BodyWatch:
         self.status: dict[str, dict[str, str]] = {}
         self._context = Context()
         rclpy.init(context=self._context)
-        self.node = rclpy.create_node(f"bench_graph_{os.getpid()}", context=self._context)
+        self.node = rclpy.create_node(f"{name}_{os.getpid()}", context=self._context)
         # reliable, deep: a best-effort listener here lost up to 7 % of bodies and head poses in
         # the bursts of a window's bodies, which would read as bodies the graph never made
         qos = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)

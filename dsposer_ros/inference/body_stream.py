@@ -6,7 +6,9 @@ head poses), published every stride frames (20 offline, 1 live). For each window
 
 1. It waits until the head stream has reached its newest stamp (the two topics may arrive in
    either order); the head poses of its stamps give the head features as the imputer computed
-   them (inference/body_window.py). A window whose head poses are missing is dropped.
+   them (inference/body_window.py). A window whose head poses are missing is dropped; one
+   reaching back before the oldest head pose held (this node just started) is generated from its
+   newest frames that have them (at least `min_frames`).
 2. The generator makes the bodies of its frames, given the previous window's context and the
    number of frames the window moved since (its `shift`); with `blend_frames` the disagreement at
    the border with what was already published is faded out (body_window.blend_border).
@@ -108,6 +110,9 @@ class BodyStream:
     # poses between model frames on arrival with the newest body carried with the head, instead
     # of waiting a period for the next frame's window.
     carry_ahead: float = 0.5
+    # A window reaching back before the oldest head pose held (a restart) is generated from its
+    # newest frames that have head poses, if at least this many (the imputer's min_frames).
+    min_frames: int = 10
     _heads: list[HeadPose] = field(default_factory=list, init=False)  # stamp order
     _stamps: list[int] = field(default_factory=list, init=False)
     _pending: deque[_Pending] = field(default_factory=deque, init=False)
@@ -196,6 +201,13 @@ class BodyStream:
             events.drops.append("window out of order or duplicate")
             return
         poses = [self._pose_at(int(s)) for s in stamps]
+        held = int(np.sum(stamps >= self._stamps[0]))  # frames from the oldest head pose held on
+        if held < len(stamps) and held >= self.min_frames and None not in poses[-held:]:
+            # The head stream began inside the window (this node just (re)started): generate the
+            # frames it has, as the imputer does after its own start, rather than drop windows
+            # for a whole window's length (`dsposer soak`: 1.37 s without a body after a restart).
+            window = _newest(window, held)
+            stamps, poses = window.stamps_ns, poses[-held:]
         if any(p is None for p in poses):
             events.drops.append("window without its head poses")
             return
@@ -311,6 +323,12 @@ class BodyStream:
         events.drops += ["window pending at a jump back in time"] * len(self._pending)
         events.resets.append(reason)
         self.reset()
+
+
+def _newest(window: ImputedWindow, n: int) -> ImputedWindow:
+    h = window.hands
+    hands = ImputedHands(h.mean[-n:], h.aleatoric[-n:], h.epistemic[-n:], h.observed[-n:])
+    return ImputedWindow(window.stamps_ns[-n:], hands)
 
 
 def _window_problem(window: ImputedWindow) -> str:

@@ -6,7 +6,8 @@ only the stamps decide which frames exist and which hands they get, never the or
 in which the messages arrive (a bag played as fast as possible gives what it gives at 1x):
 
 - Frames: the head poses nearest to a grid at the model's period (`HeadResampler`).
-- Hands: each frame takes the hand observation nearest its stamp (within half a period). The hand
+- Hands: each frame takes the hand observation nearest its stamp (within half a period and 1 ms,
+  the earlier on a tie). The hand
   stream comes in stamp order, one observation per input frame whether a hand is seen or not, so
   its newest stamp is a watermark: once it has reached a frame's stamp no nearer observation can
   come, and the frame is released (unseen if no observation was near).
@@ -39,6 +40,10 @@ import numpy as np
 
 from dsposer_ros.inference.head_resampler import HeadResampler, HeadSample
 from dsposer_ros.signals.tracking import HeadSignalStream
+
+# How far past half a model period a hand observation still pairs with a frame (see
+# FrameAssembler._tolerance_ns).
+HAND_SLACK_NS = 1_000_000
 
 
 @dataclass
@@ -117,7 +122,12 @@ class FrameAssembler:
 
     @property
     def _tolerance_ns(self) -> int:
-        return self.period_ns // 2
+        # Half a period and HAND_SLACK_NS: a head at twice the model rate can put the grid on the
+        # head poses between the hands' stamps (after any reset, by chance), every hand then
+        # exactly half a period from two frames; the integer periods (16666667 ns at 60 Hz
+        # against 33333333 // 2) or a little jitter must not make it match neither
+        # (`dsposer soak` found every hand lost for good that way after a NaN stretch).
+        return self.period_ns // 2 + HAND_SLACK_NS
 
     def add_head(self, stamp_ns: int, position: np.ndarray, quat_xyzw: np.ndarray) -> StreamEvents:
         events = StreamEvents()

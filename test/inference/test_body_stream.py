@@ -122,6 +122,30 @@ def test_windows_before_their_head_poses_wait_for_them() -> None:
     assert [b.stamp_ns for b in bodies] == [h.stamp_ns for h in heads]
 
 
+def test_a_window_reaching_back_before_the_head_stream_uses_its_newest_frames() -> None:
+    # a restarted body generator: its head poses begin 30 frames into the imputer's window
+    stream = BodyStream(StandInGenerator(), OFFSETS_M)
+    heads = [head(i) for i in range(40)]
+    for h in heads[30:]:
+        stream.add_head(h)
+    events = stream.add_window(window([h.stamp_ns for h in heads]))
+    assert not events.drops
+    assert [b.stamp_ns for b in events.bodies] == [h.stamp_ns for h in heads[30:]]
+    # fewer than min_frames held, or a hole inside what is held: dropped as before
+    stream = BodyStream(StandInGenerator(), OFFSETS_M)
+    for h in heads[35:]:
+        stream.add_head(h)
+    assert stream.add_window(window([h.stamp_ns for h in heads])).drops == [
+        "window without its head poses"
+    ]
+    stream = BodyStream(StandInGenerator(), OFFSETS_M)
+    for h in heads[20:30] + heads[31:]:
+        stream.add_head(h)
+    assert stream.add_window(window([h.stamp_ns for h in heads])).drops == [
+        "window without its head poses"
+    ]
+
+
 def test_bad_windows_and_time_jumps_are_dropped_and_survived() -> None:
     stream = BodyStream(StandInGenerator(), OFFSETS_M)
     heads = [head(i) for i in range(40)]

@@ -174,6 +174,25 @@ def test_hands_near_no_frame_are_reported() -> None:
     assert ev.drops.count("hand observation matches no head frame") == 2
 
 
+def test_hands_between_the_frames_of_a_fast_head_still_pair() -> None:
+    # 60 Hz head, 30 Hz hands on the even head stamps; the grid starts on an odd one (as after a
+    # reset it may): every hand is half a frame period from two frames and must pair with one
+    a = FrameAssembler(clock=FakeClock())
+    head_period = round(1e9 / 60)
+    frames, drops = [], []
+    for k in range(1, 200):
+        events = [a.add_head(k * head_period, np.zeros(3), IDENTITY)]
+        if k % 2 == 0:
+            events.append(a.add_hands(k * head_period, np.array([True, False]), hands(k)))
+        for ev in events:
+            frames += ev.frames
+            drops += ev.drops
+    assert len(frames) > 90 and not drops
+    assert all(f.visible[0] for f in frames[1:])
+    # each frame has the earlier of its two equidistant hands: none is used twice
+    assert all(f.hand_stamp_ns == f.stamp_ns - head_period for f in frames[1:])
+
+
 def test_time_jump_back_and_gap_reset() -> None:
     a = FrameAssembler()
     feed(a, 20)
