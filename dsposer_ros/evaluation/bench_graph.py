@@ -119,6 +119,18 @@ def _model_frame_stamps(bag: Path, played: set[int], tolerance_ns: int = 1_000_0
     return out
 
 
+def _warm_up_stamps(stamps: list[int], gap_ns: int = 500_000_000,
+                    warm_up_ns: int = 500_000_000) -> set[int]:
+    """Stamps within warm_up_ns of the start of the stream or of a gap longer than gap_ns."""
+    out, start = set(), None
+    for i, s in enumerate(stamps):
+        if i == 0 or s - stamps[i - 1] > gap_ns:
+            start = s
+        if s - start < warm_up_ns:
+            out.add(s)
+    return out
+
+
 def cpu_seconds(pid: int) -> float:
     """User + system CPU seconds of a process so far (0 once it is gone)."""
     try:
@@ -221,6 +233,7 @@ def bench_rate(bag: Path, head_hz: float, out_dir: Path) -> dict[str, Any]:
     played = out_dir / f"bag_{head_hz:g}hz"
     head_stamps = set(resample_bag(bag, played, head_hz))
     model_frames = _model_frame_stamps(bag, head_stamps)
+    warming = _warm_up_stamps(sorted(head_stamps))
     live = find_resource("config/live.yaml")
     nodes = plan(GraphOptions(bag=str(played), rate=1.0, mode="simulated_fov",
                               params_file=str(live)))  # fmt: skip
@@ -267,6 +280,10 @@ def bench_rate(bag: Path, head_hz: float, out_dir: Path) -> dict[str, Any]:
         "latency_ms": _percentiles_ms(watch.latency_s),
         # head poses on the model's 30 fps frames (they wait for their hands and their window)
         # and the poses between them (answered from the newest window, carried with the head)
+        # after the first half second of each take: the imputer's first window waits for
+        # min_frames frames (10, 0.33 s) after a gap, so every take start is a latency spike
+        "latency_ms_steady": _percentiles_ms(
+            [v for k, v in watch.latency_by_stamp.items() if k not in warming]),
         "latency_ms_model_frames": _percentiles_ms(
             [v for k, v in watch.latency_by_stamp.items() if k in model_frames]),
         "latency_ms_between_frames": _percentiles_ms(
@@ -296,7 +313,9 @@ def main(argv: list[str] | None = None) -> int:
             f"{r['head_hz']:g} Hz head: {r['head_poses_with_a_body']} of {r['head_poses_played']} "
             f"head poses got a body (every one: {r['body_for_every_head_pose']}); latency p50 / "
             f"p95 / p99 "
-            f"{lat['p50']:.1f} / {lat['p95']:.1f} / {lat['p99']:.1f} ms; graph "
+            f"{lat['p50']:.1f} / {lat['p95']:.1f} / {lat['p99']:.1f} ms (after each take's first "
+            f"0.5 s: {r['latency_ms_steady']['p95']:.1f} / {r['latency_ms_steady']['p99']:.1f}"
+            f" ms p95 / p99); graph "
             f"{r['cpu_cores_graph']:.2f} cores {r['cpu_cores_per_node']}; load "
             f"{r['load_avg_before'][0]:.1f}"
         )

@@ -10,7 +10,10 @@ in which the messages arrive (a bag played as fast as possible gives what it giv
   the earlier on a tie). The hand
   stream comes in stamp order, one observation per input frame whether a hand is seen or not, so
   its newest stamp is a watermark: once it has reached a frame's stamp no nearer observation can
-  come, and the frame is released (unseen if no observation was near).
+  come, and the frame is released (unseen if no observation was near). So is a frame with an
+  observation at most HAND_SLACK_NS before it, while the hand stream's spacing is over twice that:
+  no later observation can be nearer, and waiting for the next one would cost a whole hand period
+  whenever the head's stamps sit a little after the hands' (a 60 Hz head resampled, clocks).
 - Only when the hand stream falls silent (hand detection stalled or dead) for
   `max_hand_latency_s` of steady time are frames that waited that long released as unseen.
 
@@ -111,6 +114,7 @@ class FrameAssembler:
     _newest_frame_ns: int | None = field(default=None, init=False)
     _hand_watermark_ns: int | None = field(default=None, init=False)
     _last_hand_arrival_ns: int | None = field(default=None, init=False)
+    _hand_spacing_ns: int | None = field(default=None, init=False)  # between the last two
     _released_ns: int | None = field(default=None, init=False)
 
     def __post_init__(self) -> None:
@@ -171,13 +175,17 @@ class FrameAssembler:
             events.drops.append("hand observation not finite")
             return events
         self._last_hand_arrival_ns = self.clock()
+        spacing = None
         if self._hand_watermark_ns is not None:
             if stamp_ns < self._hand_watermark_ns - self.period_ns:
                 self._hand_timeline += 1  # the hand stream jumped back (a bag loop)
             elif stamp_ns <= self._hand_watermark_ns:
                 events.drops.append("hand observation out of order or duplicate")
                 return self._release(events)
+            else:
+                spacing = stamp_ns - self._hand_watermark_ns
         self._hand_watermark_ns = stamp_ns
+        self._hand_spacing_ns = spacing
         if self._stray_timeline(stamp_ns):
             self._hand_timeline = self._head_timeline  # not a loop: back in step
         sample = _Hands(
@@ -197,7 +205,7 @@ class FrameAssembler:
         for frame in self._pending:
             if isinstance(frame, Frame) and not frame.final:
                 self._offer(frame, sample)
-                if stamp_ns >= frame.stamp_ns:
+                if stamp_ns >= frame.stamp_ns or self._settled(frame):
                     frame.final = True
         self._hands.append(sample)
         self._forget_old_hands(events)
@@ -216,6 +224,7 @@ class FrameAssembler:
         self._hands.clear()
         self._resampler.reset()
         self._last_head_ns = self._newest_frame_ns = self._hand_watermark_ns = None
+        self._hand_spacing_ns = None
         self._released_ns = None
 
     # -- internals -------------------------------------------------------------------------
@@ -256,7 +265,9 @@ class FrameAssembler:
             for hand in self._hands:
                 self._offer(frame, hand)
             watermark = self._hand_watermark_ns
-            frame.final = watermark is not None and watermark >= frame.stamp_ns
+            frame.final = (watermark is not None and watermark >= frame.stamp_ns) or self._settled(
+                frame
+            )
         self._pending.append(frame)
         self._newest_frame_ns = frame.stamp_ns
         self._forget_old_hands(events)
@@ -264,6 +275,14 @@ class FrameAssembler:
             oldest = next(i for i, f in enumerate(self._pending) if isinstance(f, Frame))
             del self._pending[oldest]
             events.drops.append("burst: too many frames waiting for hands")
+
+    def _settled(self, frame: Frame) -> bool:
+        """Its hand observation lies at most HAND_SLACK_NS before it, and the hands come more
+        than twice that apart: the next one cannot be nearer."""
+        if frame.hand_stamp_ns is None or self._hand_spacing_ns is None:
+            return False
+        before = frame.stamp_ns - frame.hand_stamp_ns
+        return 0 <= before <= HAND_SLACK_NS and self._hand_spacing_ns > 2 * HAND_SLACK_NS
 
     def _offer(self, frame: Frame, hand: _Hands) -> None:
         """Give the frame this hand observation if it is the nearest so far (earlier on a tie)."""

@@ -83,18 +83,15 @@ def body_markers(header: Header, body_id: str, joints_m: np.ndarray) -> MarkerAr
 
 
 def _transform(
-    header: Header, parent: str, child: str, position: np.ndarray, rotation: np.ndarray
+    header: Header, parent: str, child: str, position: np.ndarray, quat_xyzw: np.ndarray
 ) -> TransformStamped:
     t = TransformStamped()
     t.header.stamp = header.stamp
     t.header.frame_id = parent
     t.child_frame_id = child
-    t.transform.translation.x, t.transform.translation.y, t.transform.translation.z = (
-        float(v) for v in position
-    )
-    q = matrix_to_quat(rotation)
-    r = t.transform.rotation
-    r.x, r.y, r.z, r.w = (float(v) for v in q)
+    tr, r = t.transform.translation, t.transform.rotation
+    tr.x, tr.y, tr.z = (float(v) for v in position)
+    r.x, r.y, r.z, r.w = (float(v) for v in quat_xyzw)
     return t
 
 
@@ -104,13 +101,22 @@ def body_transforms(
     """The tree of the module docstring; header.frame_id is the world frame."""
     hips = 0.5 * (joints_m[skeleton.LEFT_HIP] + joints_m[skeleton.RIGHT_HIP])
     root_rot = rotations[skeleton.PELVIS]
+    # every parent frame at once (index 0: the root body_<id> at the hips), then one quaternion
+    # conversion for the whole tree: per-joint numpy calls cost 7 ms a body, at 60 Hz 0.4 cores
+    parent_pos = np.concatenate([hips[None], joints_m])[_PARENT_ROWS]
+    parent_rot = np.concatenate([root_rot[None], rotations])[_PARENT_ROWS]
+    local_pos = np.einsum("jba,jb->ja", parent_rot, joints_m - parent_pos)
+    local_rot = np.swapaxes(parent_rot, -1, -2) @ rotations
+    quats = matrix_to_quat(np.concatenate([root_rot[None], local_rot]))
+    positions = np.concatenate([hips[None], local_pos])
     root = body_frame(body_id)
-    out = [_transform(header, header.frame_id, root, hips, root_rot)]
-    for j, name in enumerate(skeleton.JOINT_NAMES):
-        p = _PARENTS[j]
-        parent_pos, parent_rot = (hips, root_rot) if p < 0 else (joints_m[p], rotations[p])
-        parent = root if p < 0 else joint_frame(skeleton.JOINT_NAMES[p], body_id)
-        local_pos = parent_rot.T @ (joints_m[j] - parent_pos)
-        local_rot = parent_rot.T @ rotations[j]
-        out.append(_transform(header, parent, joint_frame(name, body_id), local_pos, local_rot))
-    return TFMessage(transforms=out)
+    names = [root, *(joint_frame(n, body_id) for n in skeleton.JOINT_NAMES)]
+    parents = [header.frame_id, *(names[r] for r in _PARENT_ROWS)]
+    return TFMessage(transforms=[
+        _transform(header, parent, child, pos, q)
+        for parent, child, pos, q in zip(parents, names, positions, quats, strict=True)
+    ])  # fmt: skip
+
+
+# Row of each joint's parent frame in [root, joint 0, joint 1, ...]: the root for the pelvis.
+_PARENT_ROWS = np.array([0 if p < 0 else p + 1 for p in _PARENTS])

@@ -303,3 +303,25 @@ def test_stray_old_messages_do_not_stall_the_streams() -> None:
     # timeline until they have gone on max_loop_skew_s (2 s = 60 frames).
     assert set(range(60)) <= seen and set(range(122, 199)) <= seen
     assert not seen & set(range(62, 119))
+
+
+def test_a_frame_just_after_its_hand_goes_out_with_that_hand_without_waiting() -> None:
+    """A 60 Hz head resampled from a 30 Hz recording sits a few hundred ns after the hands: the
+    frame is released when its hand arrives, not a hand period later (issue 11's 60 Hz latency)."""
+    a = FrameAssembler(clock=FakeClock())
+    released_after: dict[int, int] = {}
+    for i in range(40):
+        hand_ns = i * PERIOD
+        for j in (0, 1):  # two head poses per hand period, the first 400 ns after the hand
+            ev = a.add_head(hand_ns + 400 + j * (PERIOD // 2), np.array([0.01 * i, 0, 1.6]),
+                            IDENTITY)  # fmt: skip
+            released_after.update({f.stamp_ns: i for f in ev.frames})
+        ev = a.add_hands(hand_ns, np.array([True, False]), hands(i))
+        for f in ev.frames:
+            released_after[f.stamp_ns] = i
+            assert f.visible[0] and f.hands[0, 0] == hands(f.stamp_ns // PERIOD)[0, 0]
+    frames = sorted(released_after)
+    assert len(frames) >= 38
+    # with its own hand, once two hands have shown the stream's spacing
+    assert all(released_after[s] == s // PERIOD for s in frames[1:])
+    assert released_after[frames[0]] == 1
