@@ -64,8 +64,9 @@ def run_demo(
         imputation_params: dict[str, object] = {"use_sim_time": True, "threads": 1}
         if model_dir is not None:
             imputation_params["model_dir"] = str(model_dir)
-        elif mode == "video":
-            # Video gives wrist positions only (video.publish_orientation is off).
+        elif mode == "video" or (mode == "device" and position_only_hands(source)):
+            # Video gives wrist positions only (video.publish_orientation is off); so do some
+            # devices' hand tracking and Ego-Exo4D's annotations (`dsposer convert egoexo`).
             imputation_params["model"] = "hand_imputer_position"
         imputation = graph.start("imputation", imputation_params)
         generator_params: dict[str, object] = {"use_sim_time": True, "threads": 1}
@@ -94,6 +95,21 @@ def run_demo(
                 raise DsposerError(f"{proc.name} crashed; log: {proc.log_path}")
     report = write_replay_report(recorded, out_dir)
     return report
+
+
+def position_only_hands(bag: Path, topic: str = "/hands/device", look: int = 600) -> bool:
+    """Whether the bag's device hands come without orientation (the first visible ones of the
+    first `look` messages tell; a bag without visible hands counts as with)."""
+    with BagReader(bag) as reader:
+        if topic not in set(reader.topics()):
+            return False
+        for n, (_, msg) in enumerate(reader.decoded([topic])):
+            for hand in (msg.left, msg.right):
+                if hand.visible:
+                    return not hand.has_orientation
+            if n >= look:
+                break
+    return False
 
 
 def video_params_from_bag(bag: Path) -> dict[str, object]:

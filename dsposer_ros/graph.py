@@ -126,6 +126,12 @@ def _detection_params(o: GraphOptions) -> dict[str, Any]:
     return {"mode": mode} if mode else {}
 
 
+def _imputation_params(o: GraphOptions) -> dict[str, Any]:
+    # Video gives wrist positions only (hand_detection's video.publish_orientation is off): the
+    # 9-D model would drop every visible hand as lacking its orientation.
+    return {"model": "hand_imputer_position"} if o.mode == "video" else {}
+
+
 def _recorder_params(o: GraphOptions) -> dict[str, Any]:
     return {"output": o.record, "topics": RECORDED_TOPICS, "overwrite": True}
 
@@ -151,7 +157,7 @@ NODES = [
               "dsposer_ros.nodes.hand_detection:HandDetectionNode", params=_detection_params,
               stop_order=10),
     NodeEntry("imputation", "imputation", "dsposer_ros.nodes.imputation:ImputationNode",
-              stop_order=20),
+              params=_imputation_params, stop_order=20),
     NodeEntry("body_generator", "body_generator",
               "dsposer_ros.nodes.body_generator:BodyGeneratorNode", stop_order=30),
     NodeEntry("bag_recorder", "bag_recorder", "dsposer_ros.nodes.bag_recorder:BagRecorder",

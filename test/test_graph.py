@@ -155,3 +155,11 @@ def test_foxglove_adds_the_bridge_on_loopback() -> None:
     assert config["host"] == "127.0.0.1"
     launched = load_launch_file().launch_nodes({"foxglove": "true"})
     assert "foxglove_bridge" in [n["executable"] for n in launched]
+
+
+def test_video_mode_takes_the_position_only_imputer() -> None:
+    nodes = {n.name: n for n in plan(GraphOptions(mode="video"))}
+    assert nodes["imputation"].params == {"model": "hand_imputer_position"}
+    assert {n.name: n for n in plan(GraphOptions())}["imputation"].params == {}
+    launch = {n["name"]: n for n in load_launch_file().launch_nodes({"mode": "video"})}
+    assert launch["imputation"]["parameters"][-1] == {"model": "hand_imputer_position"}

@@ -1,6 +1,7 @@
 """Latency of the live graph, head pose to body (a benchmark, not a test).
 
     python -m dsposer_ros.evaluation.bench_graph [--head-hz 30 60] [--bag BAG] [--out DIR]
+    python -m dsposer_ros.evaluation.bench_graph --mode video   # image to body, egocentric bag
 
 For each head rate: a bundled bag's head poses resampled to that rate (positions interpolated,
 orientations slerped; hands stay at 30 Hz) are replayed at 1x through the whole graph in live
@@ -29,6 +30,7 @@ from dsposer_ros.geometry import matrix_to_quat, quat_to_matrix
 from dsposer_ros.resources import find_resource
 
 DEFAULT_BAG = "bags/bandai_demo_hands"
+VIDEO_BAG = "bags/bandai_test_egocentric"
 PLAYED = ("/hmd/pose", "/ground_truth/hands")
 _TICKS = os.sysconf("SC_CLK_TCK")
 
@@ -103,13 +105,17 @@ def resample_bag(source: Path, target: Path, head_hz: float) -> list[int]:
     return played
 
 
-def _model_frame_stamps(bag: Path, played: set[int], tolerance_ns: int = 1_000_000) -> set[int]:
-    """The played head stamps within 1 ms of one of the bag's own (30 Hz) head poses."""
+def _bag_head_stamps(bag: Path) -> list[int]:
     from dsposer_ros.bags.io import BagReader
     from dsposer_ros.ros.monitor_node import header_stamp_ns
 
     with BagReader(bag) as reader:
-        own = np.array(sorted(header_stamp_ns(m.data) or 0 for m in reader.messages(["/hmd/pose"])))
+        return sorted(header_stamp_ns(m.data) or 0 for m in reader.messages(["/hmd/pose"]))
+
+
+def _model_frame_stamps(bag: Path, played: set[int], tolerance_ns: int = 1_000_000) -> set[int]:
+    """The played head stamps within 1 ms of one of the bag's own (30 Hz) head poses."""
+    own = np.array(_bag_head_stamps(bag))
     out = set()
     for s in played:
         i = int(np.searchsorted(own, s))
@@ -224,21 +230,33 @@ def _percentiles_ms(values: list[float]) -> dict[str, float]:
     }
 
 
-def bench_rate(bag: Path, head_hz: float, out_dir: Path) -> dict[str, Any]:
+def bench_rate(bag: Path, head_hz: float, out_dir: Path, mode: str = "simulated_fov"
+               ) -> dict[str, Any]:  # fmt: skip
+    """One replay; mode "video": the bag's camera through hand detection (image to body), the
+    bag played as it is (its own head rate; head_hz is then only the label)."""
     from dsposer_ros.dds import apply_dds_environment
+    from dsposer_ros.demo import video_params_from_bag
     from dsposer_ros.graph import GraphOptions, plan
     from dsposer_ros.launching import ProcessGraph, node_command, wait_until
 
     apply_dds_environment()
-    played = out_dir / f"bag_{head_hz:g}hz"
-    head_stamps = set(resample_bag(bag, played, head_hz))
+    overrides: dict[str, dict[str, Any]] = {}
+    if mode == "video":
+        played, tag = bag, "video"
+        head_stamps = set(_bag_head_stamps(bag))
+        # video gives wrist positions only, as in `dsposer demo --mode video`
+        overrides = {"hand_detection": video_params_from_bag(bag),
+                     "imputation": {"model": "hand_imputer_position"}}  # fmt: skip
+    else:
+        played, tag = out_dir / f"bag_{head_hz:g}hz", f"{head_hz:g}hz"
+        head_stamps = set(resample_bag(bag, played, head_hz))
     model_frames = _model_frame_stamps(bag, head_stamps)
     warming = _warm_up_stamps(sorted(head_stamps))
     live = find_resource("config/live.yaml")
-    nodes = plan(GraphOptions(bag=str(played), rate=1.0, mode="simulated_fov",
-                              params_file=str(live)))  # fmt: skip
+    nodes = plan(GraphOptions(bag=str(played), rate=1.0, mode=mode, params_file=str(live),
+                              overrides=overrides))  # fmt: skip
     watch = BodyWatch()
-    graph = ProcessGraph(out_dir / f"logs_{head_hz:g}hz")
+    graph = ProcessGraph(out_dir / f"logs_{tag}")
     load_before = os.getloadavg()
     try:
         graph_nodes = [n for n in nodes if n.name != "bag_player"]
@@ -269,6 +287,7 @@ def bench_rate(bag: Path, head_hz: float, out_dir: Path) -> dict[str, Any]:
         for name, values in watch.status.items()
     }
     return {
+        "mode": mode,
         "head_hz": head_hz,
         "bag": str(bag),
         "head_poses_played": len(head_stamps),
@@ -303,10 +322,17 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--bag", type=Path, default=None, help=f"default: the bundled {DEFAULT_BAG}")
     p.add_argument("--head-hz", type=float, nargs="+", default=[30.0, 60.0])
     p.add_argument("--out", type=Path, default=Path("out/bench_graph"))
+    p.add_argument("--mode", choices=["simulated_fov", "video"], default="simulated_fov",
+                   help=f"video: image to body on the bag's camera (default bag {VIDEO_BAG}, "
+                   "played at its own head rate)")
     args = p.parse_args(argv)
-    bag = args.bag or find_resource(DEFAULT_BAG)
+    if args.mode == "video":
+        bag = args.bag or find_resource(VIDEO_BAG)
+        args.head_hz = [30.0]
+    else:
+        bag = args.bag or find_resource(DEFAULT_BAG)
     args.out.mkdir(parents=True, exist_ok=True)
-    runs = [bench_rate(bag, hz, args.out) for hz in args.head_hz]
+    runs = [bench_rate(bag, hz, args.out, args.mode) for hz in args.head_hz]
     for r in runs:
         lat = r["latency_ms"]
         print(
@@ -320,7 +346,7 @@ def main(argv: list[str] | None = None) -> int:
             f"{r['load_avg_before'][0]:.1f}"
         )
     report = {"benchmark": "bench_graph", "runs": runs}
-    path = args.out / "bench_graph.json"
+    path = args.out / ("bench_graph_video.json" if args.mode == "video" else "bench_graph.json")
     path.write_text(json.dumps(report, indent=1) + "\n")
     print(f"wrote {path}")
     print(json.dumps(report))

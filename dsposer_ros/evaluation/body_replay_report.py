@@ -25,19 +25,17 @@ def _stamp(t: object) -> int:
     return int(t.sec) * 1_000_000_000 + int(t.nanosec)  # type: ignore[attr-defined]
 
 
-def _joints(msg: object) -> np.ndarray | None:
-    names = list(msg.joint_names)  # type: ignore[attr-defined]
-    if not all(n in names for n in skeleton.JOINT_NAMES):
-        return None
-    index = [names.index(n) for n in skeleton.JOINT_NAMES]
+def _named_joints(msg: object) -> dict[str, np.ndarray]:
     poses = msg.poses  # type: ignore[attr-defined]
-    return np.array([[poses[i].position.x, poses[i].position.y, poses[i].position.z]
-                     for i in index])  # fmt: skip
+    return {n: np.array([p.position.x, p.position.y, p.position.z])
+            for n, p in zip(msg.joint_names, poses, strict=False)}  # type: ignore[attr-defined]  # fmt: skip
 
 
 def read_bodies(bag_path: Path) -> dict:
+    """Matched frames. The ground truth may be another skeleton (Ego-Exo4D's COCO-17): then the
+    joints the two share by name are scored (12 for COCO-17), a joint a frame lacks as NaN."""
     pred: dict[int, tuple[np.ndarray, float]] = {}
-    truth: dict[int, np.ndarray] = {}
+    truth: dict[int, dict[str, np.ndarray]] = {}
     latency = ""
     with BagReader(bag_path) as bag:
         for m, msg in bag.decoded(["/body/pose", "/ground_truth/body", "/diagnostics"]):
@@ -48,19 +46,28 @@ def read_bodies(bag_path: Path) -> dict:
                         if kv.key == "latency (ms) /body/pose" and kv.value.startswith("p50"):
                             latency = kv.value
                 continue
-            joints = _joints(msg)
-            if joints is None:
-                continue
+            joints = _named_joints(msg)
             if m.topic == "/body/pose":
+                if not all(n in joints for n in skeleton.JOINT_NAMES):
+                    continue
                 std = float(np.mean(msg.position_std)) if len(msg.position_std) else 0.0
-                pred[_stamp(msg.header.stamp)] = (joints, std)
+                pred[_stamp(msg.header.stamp)] = (
+                    np.stack([joints[n] for n in skeleton.JOINT_NAMES]), std)
             else:
                 truth[_stamp(msg.header.stamp)] = joints
+    named = set().union(*truth.values()) if truth else set()
+    scored = [n for n in skeleton.JOINT_NAMES if n in named]
+    index = [skeleton.JOINT_INDEX[n] for n in scored]
     stamps = np.array(sorted(set(pred) & set(truth)), dtype=np.int64)
+    nan = np.full(3, np.nan)
+    full = np.stack([pred[s][0] for s in stamps]) if len(stamps) else np.zeros((0, 22, 3))
     return {
         "stamps_ns": stamps,
-        "pred": np.stack([pred[s][0] for s in stamps]) if len(stamps) else np.zeros((0, 22, 3)),
-        "truth": np.stack([truth[s] for s in stamps]) if len(stamps) else np.zeros((0, 22, 3)),
+        "pred_full": full,
+        "pred": full[:, index],
+        "truth": np.array([[truth[s].get(n, nan) for n in scored] for s in stamps]).reshape(
+            len(stamps), len(scored), 3),
+        "joint_names": scored,
         "std_m": np.array([pred[s][1] for s in stamps]),
         "bodies": len(pred),
         "truth_frames": len(truth),
@@ -75,21 +82,32 @@ def _runs(stamps: np.ndarray, gap_ns: int = 100_000_000) -> list[slice]:
     return [slice(a, b) for a, b in itertools.pairwise(edges) if b > a]
 
 
+def _columns(names: list[str], group: tuple[int, ...]) -> list[int]:
+    wanted = {skeleton.JOINT_NAMES[i] for i in group}
+    return [k for k, n in enumerate(names) if n in wanted]
+
+
 def body_metrics(r: dict, fps: float = 30.0) -> dict:
     pred, truth = r["pred"], r["truth"]
+    names = r.get("joint_names", list(skeleton.JOINT_NAMES))
     out: dict = {
         "bodies_published": r["bodies"],
         "ground_truth_frames": r["truth_frames"],
         "frames_scored": len(pred),
         "latency_ms_p50_p95_max": r["latency_ms"],
+        "joints_scored": len(names),
     }
-    if not len(pred):
+    if len(names) < skeleton.NUM_JOINTS:
+        out["joints_scored_names"] = list(names)  # the ground truth's skeleton is another
+    if not len(pred) or not names:
         return out
-    err = np.linalg.norm(pred - truth, axis=-1) * CM  # (N, 22)
-    out["mpjpe_cm"] = float(err.mean())
-    out["hand_pe_cm"] = float(err[:, list(skeleton.WRISTS)].mean())
-    out["upper_pe_cm"] = float(err[:, list(skeleton.UPPER_BODY)].mean())
-    out["lower_pe_cm"] = float(err[:, list(skeleton.LOWER_BODY)].mean())
+    err = np.linalg.norm(pred - truth, axis=-1) * CM  # (N, J); NaN where the truth lacks a joint
+    out["mpjpe_cm"] = float(np.nanmean(err))
+    for key, group in (("hand_pe_cm", skeleton.WRISTS), ("upper_pe_cm", skeleton.UPPER_BODY),
+                       ("lower_pe_cm", skeleton.LOWER_BODY)):  # fmt: skip
+        cols = _columns(names, tuple(group))
+        if cols:
+            out[key] = float(np.nanmean(err[:, cols]))
     out["mean_position_std_cm"] = float(r["std_m"].mean() * CM)
     vel, jit_p, jit_t = [], [], []
     for run in _runs(r["stamps_ns"]):
@@ -101,10 +119,10 @@ def body_metrics(r: dict, fps: float = 30.0) -> dict:
                 third = x[3:] - 3 * x[2:-1] + 3 * x[1:-2] - x[:-3]
                 acc.append(np.linalg.norm(third, axis=-1).ravel() * fps**3 / 100.0)
     if vel:
-        out["mpjve_cm_s"] = float(np.concatenate(vel).mean())
+        out["mpjve_cm_s"] = float(np.nanmean(np.concatenate(vel)))
     if jit_p:
-        out["jitter"] = float(np.concatenate(jit_p).mean())
-        out["jitter_ground_truth"] = float(np.concatenate(jit_t).mean())
+        out["jitter"] = float(np.nanmean(np.concatenate(jit_p)))
+        out["jitter_ground_truth"] = float(np.nanmean(np.concatenate(jit_t)))
     return out
 
 
@@ -114,6 +132,23 @@ def _draw(ax: object, joints: np.ndarray, color: str, label: str | None) -> None
             continue
         seg = joints[[parent, j]]
         ax.plot(seg[:, 0], seg[:, 1], color=color, lw=2, label=label if j == 1 else None)  # type: ignore[attr-defined]
+
+
+def _draw_truth(ax: object, r: dict, i: int, centre: np.ndarray, axis: int) -> None:
+    """The ground truth: its skeleton where it is ours, else the joints scored as points."""
+    if len(r.get("joint_names", skeleton.JOINT_NAMES)) == skeleton.NUM_JOINTS:
+        _draw(ax, _view(r["truth"][i], centre, axis), "black", "ground truth")
+        return
+    pts = _view(r["truth"][i], centre, axis)
+    ax.plot(pts[:, 0], pts[:, 1], "ko", ms=4, label="ground truth (shared joints)")  # type: ignore[attr-defined]
+
+
+def _centre(r: dict, i: int) -> np.ndarray:
+    """The pelvis the views are drawn around: the ground truth's, where it has one."""
+    names = r.get("joint_names", skeleton.JOINT_NAMES)
+    if "pelvis" in names and np.all(np.isfinite(r["truth"][i, list(names).index("pelvis")])):
+        return r["truth"][i, list(names).index("pelvis")]
+    return r.get("pred_full", r["pred"])[i, skeleton.PELVIS]
 
 
 def _view(joints: np.ndarray, centre: np.ndarray, axis: int) -> np.ndarray:
@@ -127,7 +162,7 @@ def plot_bodies(r: dict, png: Path, gif: Path | None = None, frames: int = 90) -
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    pred, truth = r["pred"], r["truth"]
+    pred, truth = r.get("pred_full", r["pred"]), r["truth"]
     if not len(pred):
         return
     picks = np.linspace(0, len(pred) - 1, 4).astype(int)
@@ -135,8 +170,8 @@ def plot_bodies(r: dict, png: Path, gif: Path | None = None, frames: int = 90) -
     for k, i in enumerate(picks):
         for row, axis in enumerate((1, 0)):
             ax = axes[row, k]
-            centre = truth[i, skeleton.PELVIS]
-            _draw(ax, _view(truth[i], centre, axis), "black", "ground truth")
+            centre = _centre(r, i)
+            _draw_truth(ax, r, i, centre, axis)
             _draw(ax, _view(pred[i], centre, axis), "tab:orange", "generated")
             ax.set_aspect("equal")
             ax.set_xlim(-1.0, 1.0)
@@ -144,7 +179,7 @@ def plot_bodies(r: dict, png: Path, gif: Path | None = None, frames: int = 90) -
             ax.set_title(f"t = {(r['stamps_ns'][i] - r['stamps_ns'][0]) / 1e9:.1f} s, "
                          + ("front" if axis == 1 else "side"), fontsize=9)  # fmt: skip
     t = (r["stamps_ns"] - r["stamps_ns"][0]) / 1e9
-    err = np.linalg.norm(pred - truth, axis=-1).mean(-1) * CM
+    err = np.nanmean(np.linalg.norm(r["pred"] - truth, axis=-1), axis=-1) * CM
     ax = axes[0, 4]
     ax.plot(t, err, color="tab:orange", lw=1)
     ax.set_ylabel("MPJPE (cm)")
@@ -166,7 +201,7 @@ def _animate(r: dict, gif: Path, frames: int) -> None:
     import matplotlib.pyplot as plt
     from matplotlib.animation import FuncAnimation, PillowWriter
 
-    pred, truth = r["pred"], r["truth"]
+    pred = r.get("pred_full", r["pred"])
     picks = np.linspace(0, len(pred) - 1, min(frames, len(pred))).astype(int)
     fig, axes = plt.subplots(1, 2, figsize=(7, 4))
 
@@ -174,8 +209,8 @@ def _animate(r: dict, gif: Path, frames: int) -> None:
         i = picks[n]
         for ax, axis in zip(axes, (1, 0), strict=True):
             ax.clear()
-            centre = truth[i, skeleton.PELVIS]
-            _draw(ax, _view(truth[i], centre, axis), "black", "ground truth")
+            centre = _centre(r, i)
+            _draw_truth(ax, r, i, centre, axis)
             _draw(ax, _view(pred[i], centre, axis), "tab:orange", "generated")
             ax.set_aspect("equal")
             ax.set_xlim(-1.0, 1.0)
