@@ -125,7 +125,7 @@ def run_graph(
             while last < len(plain) + len(guided) < 2 * frames:
                 last = len(plain) + len(guided)
                 probe.spin_for(3.0)
-            probe.spin_for(1.2)  # one more /diagnostics with every count
+            probe.spin_for(2.5)  # more /diagnostics with every count (1 s period, or late)
             for n in (node, guided_node):
                 assert n.popen.poll() is None, n.log()
                 assert "Traceback" not in n.log(), n.log()
@@ -208,5 +208,9 @@ def test_video_mode_finds_the_composited_hands(tmp_path: Path, model_installed: 
               f"{v.get('guided: palm search skipped', 0)} frames skipped")
     assert "guided: palm search skipped" not in last["/hand_detection"]
     assert sum(m.right.visible for m in guided) >= sum(m.right.visible for m in plain) - 3
-    # the stand-in puts both hands outside the image on most of the 13 hand-free frames
-    assert int(last["/hand_detection_guided"]["guided: palm search skipped"]) >= 5
+    # the stand-in puts both hands outside the image on most of the 13 hand-free frames; the
+    # count is cumulative, so the largest reported (a loaded machine's last status may predate
+    # the last frames)
+    skipped = [int(values(s).get("guided: palm search skipped", 0))
+               for s in diagnostics_of(diags, "/hand_detection_guided")]  # fmt: skip
+    assert max(skipped) >= 5
