@@ -18,6 +18,8 @@
     execution_provider: cpu       # cuda / tensorrt need onnxruntime-gpu; a missing one: the CPU
     carry_ahead: 0.5              # head poses up to 0.5 periods past a window's newest frame
                                   # are answered from it (the nearest frame); live.yaml: 0.75
+    revise_frames: 0              # diffusion: shared frames keep their codes (revising the
+                                  # newest ones measured worse: model card)
     blend_frames: 5               # fade a new window's disagreement at its border over 5 frames
     smoothing_min_cutoff_hz: 0.0  # One Euro smoothing of the joints relative to the head: off
                                   # here (exact offline scoring); live.yaml: 1.0 (less flicker)

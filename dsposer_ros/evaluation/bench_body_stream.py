@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -88,7 +89,11 @@ def stream_inputs(
     return out  # fmt: skip
 
 
-def run_stream(stream: BodyStream, inputs: StreamInputs) -> tuple[list, list[float]]:
+def run_stream(stream: BodyStream, inputs: StreamInputs, drops: Counter | None = None
+               ) -> tuple[list, list[float]]:  # fmt: skip
+    """The stream's bodies and generation times; its drops counted by reason into `drops` (a
+    window that fails is dropped and later head poses wait for another: figures that look
+    better with drops are not figures of the setting)."""
     bodies, seconds = [], []
     for i, pose in enumerate(inputs.heads):
         for events in [stream.add_head(pose)] + (
@@ -96,6 +101,8 @@ def run_stream(stream: BodyStream, inputs: StreamInputs) -> tuple[list, list[flo
         ):
             bodies += events.bodies
             seconds += events.generation_s
+            if drops is not None:
+                drops.update(events.drops)
     return bodies, seconds
 
 
@@ -133,7 +140,8 @@ def stream_quality(bodies: list, inputs: StreamInputs) -> dict:
 
 
 def bench(model: Path, bags: list[Path], blends: list[int], stride: int, head_rate_hz: int,
-          threads: int, smoothings: list[str] = ("off",)) -> dict:  # fmt: skip
+          threads: int, smoothings: list[str] = ("off",), revisions: list[int] = (0,)
+          ) -> dict:  # fmt: skip
     generator = load_body_generator(model, threads=threads)
     carry_ahead = 0.75 if stride == 1 else 0.5  # as config/live.yaml and the offline default
     offsets = default_offsets(generator.meta)
@@ -144,14 +152,17 @@ def bench(model: Path, bags: list[Path], blends: list[int], stride: int, head_ra
         "ground_truth_jump_cm": _stats(np.concatenate([_truth_jumps(i) for i in inputs]), 100),
         "blend": {},
     }  # fmt: skip
-    for blend, smoothing in [(b, sm) for b in blends for sm in smoothings]:
+    configs = [(b, sm, r) for r in revisions for b in blends for sm in smoothings]
+    for blend, smoothing, revise in configs:
+        if hasattr(generator, "revise_frames"):
+            generator.revise_frames = revise
         border, inside, seconds, errors, answered, heads = [], [], [], [], 0, 0
-        quality = []
+        quality, drops = [], Counter()
         for inp in inputs:
             stream = BodyStream(generator, offsets, blend_frames=blend,
                                 rng=np.random.default_rng(0), carry_ahead=carry_ahead,
                                 smoothing=parse_smoothing(smoothing))  # fmt: skip
-            bodies, secs = run_stream(stream, inp)
+            bodies, secs = run_stream(stream, inp, drops)
             quality.append(stream_quality(bodies, inp))
             border += stream.border_jumps_m
             inside += stream.inside_jumps_m
@@ -161,10 +172,11 @@ def bench(model: Path, bags: list[Path], blends: list[int], stride: int, head_ra
             errors += [np.linalg.norm(b.joints_m - inp.ground_truth[b.stamp_ns], axis=-1).mean()
                        for b in bodies if b.stamp_ns in inp.ground_truth]  # fmt: skip
         key = str(blend) if smoothing == "off" else f"{blend} smoothing {smoothing}"
+        key += f" revise {revise}" if len(revisions) > 1 or revise else ""
         result["blend"][key] = {
             "border_jump_cm": _stats(border, 100), "inside_jump_cm": _stats(inside, 100),
             "generate_ms": _stats(seconds, 1000), "mpjpe_cm": 100 * float(np.mean(errors)),
-            "bodies": answered, "head_poses": heads,
+            "bodies": answered, "head_poses": heads, "drops": dict(drops),
             # per bag: jitter depends on the motion, so the ratio to the truth's is the figure
             "stream": {b.name: q for b, q in zip(bags, quality, strict=True)},
         }  # fmt: skip
@@ -179,6 +191,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--stride", type=int, default=20)
     p.add_argument("--head-rate", type=int, default=30, choices=(30, 60))
     p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--revise", type=int, action="append", default=None,
+                   help="diffusion revise_frames (repeatable; default 0)")
     p.add_argument("--smoothing", action="append", default=None,
                    help='"off" or MIN_CUTOFF_HZ:BETA of the output One Euro filter (repeatable)')
     p.add_argument("--out", type=Path, default=None, help="also write the JSON here")
@@ -187,7 +201,7 @@ def main(argv: list[str] | None = None) -> int:
     bags = a.bag or [find_resource("bags/bandai_test_walk"), find_resource("bags/bandai_test_wave")]
     started = time.monotonic()
     result = bench(model, bags, a.blend or [0, 5], a.stride, a.head_rate, a.threads,
-                   a.smoothing or ["off"])
+                   a.smoothing or ["off"], a.revise or [0])
     result["wall_s"] = round(time.monotonic() - started, 1)
     print(f"{'blend':>5} {'border jump cm p50/p95/max':>28} {'inside jump cm p50/p95/max':>28} "
           f"{'generate ms p50/p95':>20} {'MPJPE cm':>9}  jitter / truth per bag")  # fmt: skip
@@ -199,6 +213,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{blend:>5} {fmt(b):>28} {fmt(i):>28} "
               f"{g.get('p50', 0):>9.2f}/{g.get('p95', 0):<9.2f} {r['mpjpe_cm']:>9.2f}  "
               f"{jit}")  # fmt: skip
+        if r["drops"]:
+            print(f"      dropped: {r['drops']}")
     t = result["ground_truth_jump_cm"]
     print(f"ground truth jump cm p50/p95/max {t['p50']:.2f}/{t['p95']:.2f}/{t['max']:.2f}")
     line = json.dumps(result)

@@ -76,8 +76,15 @@ class DiffusionBodyGenerator:
         uncertainty: str | None = None,
         provider: str = "cpu",
         on_note: Callable[[str], None] | None = None,
+        revise_frames: int = 0,
     ) -> None:
         path = Path(path)
+        if revise_frames < 0:
+            raise ModelError(f"revise_frames must be >= 0, got {revise_frames}")
+        # Of the frames a window shares with the previous one, the newest revise_frames get new
+        # codes too (0: every shared frame keeps its codes). A code kept from the window in which
+        # its frame was newest was chosen with the least context; revising costs continuity.
+        self.revise_frames = int(revise_frames)
         self.meta = meta
         try:
             cfg = meta["model_config"]
@@ -132,9 +139,11 @@ class DiffusionBodyGenerator:
         prev = context.codes
         if prev.shape[0] * prev.shape[1] != n or prev.shape[-1] != self.window:
             return None, 0  # other batch or sample count: start afresh
-        keep = self.window - shift
+        keep = self.window - shift - self.revise_frames
+        if keep <= 0:
+            return None, 0
         fixed = np.full((n, self.window), self.schedule.mask_token, dtype=np.int64)
-        fixed[:, :keep] = prev.reshape(n, self.window)[:, shift:]
+        fixed[:, :keep] = prev.reshape(n, self.window)[:, shift : shift + keep]
         return fixed, keep
 
     def generate(

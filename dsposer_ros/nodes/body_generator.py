@@ -110,6 +110,13 @@ class BodyGeneratorNode(AutostartLifecycleNode):
             "frames get the newest body carried with the head instead of waiting a period).",
             min_value=0.0, max_value=1.0,
         )  # fmt: skip
+        self.revise_frames = declare(
+            self, "revise_frames", 0,
+            "Diffusion: of the frames a window shares with the previous one, give the newest this "
+            "many new codes too (0: all keep theirs, the default: revising measured worse, see "
+            "the body generator's model card).",
+            min_value=0, max_value=39,
+        )  # fmt: skip
         self.blend_frames = declare(
             self, "blend_frames", 5,
             "Fade the disagreement of a new window with the body already published at its border "
@@ -158,7 +165,7 @@ class BodyGeneratorNode(AutostartLifecycleNode):
     def _options(self) -> dict[str, Any]:
         chosen = {
             "num_samples": self.num_samples, "steps": self.steps, "guidance": self.guidance,
-            "uncertainty": self.uncertainty,
+            "uncertainty": self.uncertainty, "revise_frames": self.revise_frames,
         }  # fmt: skip
         options: dict[str, Any] = {k: v for k, v in chosen.items() if v}
         if self.execution_provider.strip().lower() != "cpu":

@@ -68,6 +68,24 @@ def test_context_keeps_the_codes_of_shared_frames(gen: DiffusionBodyGenerator) -
     assert other.context.codes.shape == (3, 1, T)
 
 
+def test_revised_frames_get_new_codes_and_the_older_shared_ones_stay() -> None:
+    g = load_body_generator(MODEL, threads=1, steps=2, samples=3, revise_frames=8)
+    head, imputed = _inputs()
+    first = g.generate(head, imputed, None, np.random.default_rng(1))
+    head2, imputed2 = _inputs(seed=3)
+    shift = 5
+    nxt = g.generate(head2, imputed2, None, np.random.default_rng(2), first.context, shift)
+    prev, new = first.context.codes, nxt.context.codes
+    keep = T - shift - 8
+    assert np.array_equal(new[..., :keep], prev[..., shift : shift + keep])
+    assert not np.array_equal(new[..., keep : T - shift], prev[..., shift + keep :])
+    # revising every shared frame: no context at all
+    g.revise_frames = T
+    assert g._fixed(first.context, shift, 3 * B) == (None, 0)
+    with pytest.raises(ModelError):
+        load_body_generator(MODEL, revise_frames=-1)
+
+
 @pytest.mark.parametrize("guidance", ["mean", "sample", "dropout", "embedding", "head_only"])
 def test_every_guidance_mode_and_position_only_hands(guidance: str) -> None:
     g = load_body_generator(MODEL, threads=1, steps=1, samples=1, guidance=guidance,
