@@ -13,9 +13,11 @@ global batch (up to floating-point summation order). Only rank 0 writes checkpoi
 
 from __future__ import annotations
 
+import argparse
 import datetime
 import os
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import torch
@@ -70,6 +72,26 @@ def cleanup(ctx: DistContext, finished: bool = True) -> None:
         if finished:
             dist.barrier()
         dist.destroy_process_group()
+
+
+def run_trainer(train: Callable[[argparse.Namespace, DistContext], object],
+                args: argparse.Namespace) -> int:
+    """A trainer's main: join the process group (or not), make args.out on rank 0, check that
+    --batch splits over the ranks, train, and leave the group (after a barrier if it finished)."""
+    ctx = init_distributed(args.device)
+    if ctx.is_main:
+        args.out.mkdir(parents=True, exist_ok=True)
+    if args.batch % ctx.world_size:
+        raise SystemExit(
+            f"--batch {args.batch} must be divisible by the world size {ctx.world_size}"
+        )
+    finished = False
+    try:
+        train(args, ctx)
+        finished = True
+    finally:
+        cleanup(ctx, finished)
+    return 0
 
 
 def exit_process(code: int) -> None:

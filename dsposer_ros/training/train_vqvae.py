@@ -34,9 +34,8 @@ from dsposer_ros.training.distributed import (
     DistContext,
     all_reduce_max,
     all_reduce_mean,
-    cleanup,
     exit_process,
-    init_distributed,
+    run_trainer,
     shard,
     unwrap,
     wrap_model,
@@ -302,21 +301,7 @@ def train(args: argparse.Namespace, ctx: DistContext) -> list[dict]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    ctx = init_distributed(args.device)
-    if ctx.is_main:
-        args.out.mkdir(parents=True, exist_ok=True)
-    if args.batch % ctx.world_size:
-        raise SystemExit(
-            f"--batch {args.batch} must be divisible by the world size {ctx.world_size}"
-        )
-    finished = False
-    try:
-        train(args, ctx)
-        finished = True
-    finally:
-        cleanup(ctx, finished)
-    return 0
+    return run_trainer(train, build_parser().parse_args(argv))
 
 
 if __name__ == "__main__":
