@@ -7,10 +7,10 @@ in which the messages arrive (a bag played as fast as possible gives what it giv
 
 - Frames: the head poses nearest to a grid at the model's period (`HeadResampler`).
 - Hands: each frame takes the hand observation nearest its stamp (within half a period and 1 ms,
-  the earlier on a tie). The hand
-  stream comes in stamp order, one observation per input frame whether a hand is seen or not, so
-  its newest stamp is a watermark: once it has reached a frame's stamp no nearer observation can
-  come, and the frame is released (unseen if no observation was near). So is a frame with an
+  the earlier on a tie). The hand stream comes in stamp order, one observation per input frame
+  whether a hand is seen or not, so its newest stamp is a watermark: once it has reached a
+  frame's stamp no nearer observation can come, and the frame is released (unseen if no
+  observation was near). So is a frame with an
   observation at most HAND_SLACK_NS before it, while the hand stream's spacing is over twice that:
   no later observation can be nearer, and waiting for the next one would cost a whole hand period
   whenever the head's stamps sit a little after the hands' (a 60 Hz head resampled, clocks).
@@ -265,9 +265,8 @@ class FrameAssembler:
             for hand in self._hands:
                 self._offer(frame, hand)
             watermark = self._hand_watermark_ns
-            frame.final = (watermark is not None and watermark >= frame.stamp_ns) or self._settled(
-                frame
-            )
+            reached = watermark is not None and watermark >= frame.stamp_ns
+            frame.final = reached or self._settled(frame)
         self._pending.append(frame)
         self._newest_frame_ns = frame.stamp_ns
         self._forget_old_hands(events)
