@@ -44,6 +44,7 @@ from dsposer_ros.training.distributed import (
     unwrap,
     wrap_model,
 )
+from dsposer_ros.training.onnx_init import OnnxInitError, state_dict_from_onnx
 from dsposer_ros.training.schedule import lr_at
 
 CKPT_NAME = "ckpt.pt"
@@ -141,6 +142,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--mpjpe-windows", type=int, default=256)
     p.add_argument("--max-minutes", type=float, default=None, help="also the LR horizon")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--init-from", type=Path, default=None,
+                   help="start from an exported generator's folder (its config and weights; "
+                        "fine-tuning); ignored when --out already holds a checkpoint")
     p.add_argument("--threads", type=int, default=1, help="torch threads per process")
     p.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto")
     p.add_argument("--no-progress", action="store_true")
@@ -164,6 +168,31 @@ def _config(args: argparse.Namespace, window: int, codebook_size: int) -> Diffus
     )
 
 
+def initial_model(folder: Path, cond: np.ndarray, tolerance: float = 1e-4) -> BodyDenoiser:
+    """The exported generator in FOLDER as a torch model (its config, weights and condition
+    normalisation), checked against its graph on some of the given conditions."""
+    import onnxruntime as ort
+
+    meta = json.loads((folder / "body_generator.json").read_text())
+    model = BodyDenoiser(DiffusionConfig(**meta["model_config"]))
+    graph = folder / meta["denoiser_file"]
+    model.load_state_dict(state_dict_from_onnx(model, graph))
+    rng = np.random.default_rng(0)
+    n, cfg = min(16, len(cond)), model.cfg
+    tokens = rng.integers(0, cfg.codebook_size + 1, (n, cfg.window)).astype(np.int64)
+    step = rng.integers(0, cfg.num_steps, n).astype(np.int64)
+    feed = {"tokens": tokens, "step": step, "cond": cond[:n].astype(np.float32)}
+    want = ort.InferenceSession(str(graph), providers=["CPUExecutionProvider"]).run(None, feed)[0]
+    model.eval()
+    with torch.no_grad():
+        got = model(*(torch.from_numpy(feed[k]) for k in ("tokens", "step", "cond"))).numpy()
+    model.train()
+    worst = float(np.abs(got - want).max())
+    if worst > tolerance:
+        raise OnnxInitError(f"{graph}: torch and ONNX differ by {worst:.2e} after loading")
+    return model
+
+
 def _codebook_size(vqvae: Path) -> int:
     return int(json.loads((vqvae / "body_vqvae.json").read_text())["codebook_size"])
 
@@ -181,10 +210,13 @@ def train(args: argparse.Namespace, ctx: DistContext) -> list[dict]:
     val_cond = fixed_conditions(val, "sample", "aleatoric", seed=args.seed)
     if ckpt is not None:
         cfg = DiffusionConfig(**ckpt["model_config"])
+        model = BodyDenoiser(cfg)
+    elif args.init_from is not None:
+        model = initial_model(args.init_from, val_cond)
+        cfg = model.cfg
     else:
         cfg = _config(args, data["codes"].shape[1], _codebook_size(args.vqvae))
-    model = BodyDenoiser(cfg)
-    if ckpt is None:
+        model = BodyDenoiser(cfg)
         model.set_normalisation(*condition_stats(data, seed=args.seed))
     if ctx.is_main:
         print(

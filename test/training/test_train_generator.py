@@ -103,13 +103,19 @@ def test_two_processes_follow_the_one_process_loss_curve(
     torch.testing.assert_close(torch.tensor(two), torch.tensor(one), rtol=1e-4, atol=1e-6)
 
 
-def test_export_parity_and_json(tmp_path: Path, windows: tuple[Path, Path]) -> None:
-    main(["--out", str(tmp_path / "run"), "--steps", "2", *tiny(windows)])
+def _trained_export(tmp_path: Path, windows: tuple[Path, Path], steps: int) -> Path:
+    """Train the tiny model for `steps` into tmp_path/run and export it to tmp_path/model."""
+    main(["--out", str(tmp_path / "run"), "--steps", str(steps), *tiny(windows)])
     out = tmp_path / "model"
     export_generator.main(
         ["--ckpt", str(tmp_path / "run" / "ckpt.pt"), "--out", str(out), "--vqvae",
          str(Path("models/body_vqvae").resolve()), "--parity-data", str(windows[1])]
     )  # fmt: skip
+    return out
+
+
+def test_export_parity_and_json(tmp_path: Path, windows: tuple[Path, Path]) -> None:
+    out = _trained_export(tmp_path, windows, 2)
     meta = json.loads((out / "body_generator.json").read_text())
     assert meta["kind"] == "diffusion" and meta["window"] == 40
     assert meta["parity"]["max_abs_log_prob"] < 1e-3
@@ -122,3 +128,30 @@ def test_export_parity_and_json(tmp_path: Path, windows: tuple[Path, Path]) -> N
 
     props = {p.key: p.value for p in onnx.load(str(out / "denoiser.onnx")).metadata_props}
     assert json.loads(props[export_generator.METADATA_KEY])["model_config"]["width"] == 16
+
+
+def test_init_from_an_export_starts_from_its_weights(
+    tmp_path: Path, windows: tuple[Path, Path]
+) -> None:
+    out = _trained_export(tmp_path, windows, 2)
+    trained = torch.load(tmp_path / "run" / "ckpt.pt", weights_only=False)["model"]
+    # different architecture flags on the command line: the export's config wins
+    main(["--out", str(tmp_path / "tuned"), "--steps", "1", *tiny(windows), "--width", "32",
+          "--init-from", str(out), "--lr", "0"])  # fmt: skip
+    tuned = torch.load(tmp_path / "tuned" / "ckpt.pt", weights_only=False)
+    assert tuned["model_config"]["width"] == 16
+    assert tuned["train_args"]["init_from"] == str(out)
+    for key, value in trained.items():  # lr 0: one step leaves every weight as exported
+        torch.testing.assert_close(tuned["model"][key], value, rtol=0, atol=1e-6, msg=key)
+
+
+def test_init_from_refuses_a_graph_of_another_model(
+    tmp_path: Path, windows: tuple[Path, Path]
+) -> None:
+    from dsposer_ros.training.onnx_init import OnnxInitError, state_dict_from_onnx
+
+    out = _trained_export(tmp_path, windows, 1)
+    other = BodyDenoiser(DiffusionConfig(codebook_size=K, num_steps=10, width=16, layers=2,
+                                         heads=2, token_dim=8, cond_dim_embed=8))
+    with pytest.raises(OnnxInitError):
+        state_dict_from_onnx(other, out / "denoiser.onnx")
