@@ -33,6 +33,8 @@ DELEGATED = {
                          "export the body regressor to ONNX + body_generator.json"),
     "evaluate-body": ("dsposer_ros.evaluation.body_generation",
                       "body generation metrics (Table 1) per regime and subset"),
+    "plain-mlp-baseline": ("dsposer_ros.training.plain_mlp_baseline",
+                           "issue 10's yardstick: a plain MLP trained for minutes, test MPJPE"),
     "train-generator": ("dsposer_ros.training.train_generator",
                         "train the body diffusion generator (torchrun for DDP)"),
     "export-generator": ("dsposer_ros.training.export_generator",

@@ -8,9 +8,11 @@ Rows and how each is made: evaluation/body_rows.py. Top-level "rows" is the pape
 90-degree cone, whole test split); "by_regime" maps cone90 / camera / random35 / random70 to
 {"hand_visible_share", "windows", "rows"} on the whole test split, "by_subset" likewise
 test-dataset-1 / test-dataset-2 (the test split by dataset) and heldout / unseen_content (their
-own splits) at the 90-degree cone. Each row has the body_metrics keys with _ci95 (95% CI over
-takes) and gap_recovered = (head_only - row) / (head_only - dense_hands) MPJPE. Writes
-GENERATOR/body_metrics_test.json (NaN as null) and the Markdown beside it.
+own splits) at the 90-degree cone. The live rows (dsposer_live, regression_live:
+evaluation/body_live.py) score what the live graph publishes on the same windows. Each row has
+the body_metrics keys with _ci95 (95% CI over takes) and gap_recovered = (head_only - row) /
+(head_only - dense_hands) MPJPE. Writes GENERATOR/body_metrics_test.json (NaN as null) and the
+Markdown beside it.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from dsposer_ros.errors import ModelError
+from dsposer_ros.evaluation.body_live import LIVE_ROWS, live_metrics
 from dsposer_ros.evaluation.body_rows import (
     ABLATIONS,
     PAPER_REGIME,
@@ -57,10 +60,12 @@ def selected_rows(ablations: list[str]) -> list[str]:
 
 
 def regime_cell(
-    models: Models, w: TruthWindows, regime: str, rows: list[str], seed: int, fixed: dict
+    models: Models, w: TruthWindows, regime: str, rows: list[str], seed: int, fixed: dict,
+    live: tuple[str, ...] = (), stride: int = 20,
 ) -> tuple[dict[str, dict[str, np.ndarray]], float]:
     """Per-window metrics of every row on windows w under a regime (regime-free rows from
-    `fixed` when given, else computed) and the regime's hand-visible share."""
+    `fixed` when given, else computed), the live rows (evaluation.body_live) and the regime's
+    hand-visible share."""
     vis = regime_visibility(regime, w.eval_windows(), seed=seed)
     imputed = run_imputer(models.imputer, w.head, w.hands, vis)
     per = {}
@@ -71,6 +76,8 @@ def regime_cell(
             per[r] = row_metrics(r, models, w, vis, imputed, seed)
             if r in REGIME_FREE:
                 fixed[r] = per[r]
+    if live:
+        per.update(live_metrics(models, w, regime, stride, seed, live))
     return per, hand_visible_share(vis)
 
 
@@ -84,12 +91,13 @@ def evaluate(models: Models, args: Any) -> dict:
             rows.append(r)
         except ModelError as err:  # e.g. the embedding on a model never trained with it
             skipped[r] = " ".join(str(err).split())
+    live = tuple(r for r in LIVE_ROWS if r in args.live)
     window = int(models.generator.window)
     test = subsample(load_truth(args.split, window, args.stride, args.cache_dir), args.max_windows)
     fixed: dict[str, dict[str, np.ndarray]] = {}
     per_regime, shares = {}, {}
     for regime in dict.fromkeys([PAPER_REGIME, *args.regimes]):
-        cell = regime_cell(models, test, regime, rows, args.seed, fixed)
+        cell = regime_cell(models, test, regime, rows, args.seed, fixed, live, args.stride)
         per_regime[regime], shares[regime] = cell
     paper = per_regime[PAPER_REGIME]
     result: dict[str, Any] = {
@@ -119,7 +127,7 @@ def evaluate(models: Models, args: Any) -> dict:
             }
     for split in (s for s in args.subsets if not s.startswith("test-")):
         w = subsample(load_truth(split, window, args.stride, args.cache_dir), args.max_windows)
-        per, share = regime_cell(models, w, PAPER_REGIME, rows, args.seed, {})
+        per, share = regime_cell(models, w, PAPER_REGIME, rows, args.seed, {}, live, args.stride)
         result["by_subset"][split] = {
             "hand_visible_share": share,
             "windows": len(w),
@@ -177,6 +185,13 @@ def build_parser():
         nargs="+",
         default=["all"],
         help=f"'all', 'none' or names of {', '.join(ABLATIONS)}",
+    )
+    p.add_argument(
+        "--live",
+        nargs="*",
+        default=list(LIVE_ROWS),
+        choices=LIVE_ROWS,
+        help="live rows (stride 1, newest frame, smoothed as config/live.yaml); none: --live",
     )
     p.add_argument("--regimes", nargs="+", default=list(REGIMES), choices=REGIMES)
     p.add_argument("--subsets", nargs="*", default=list(SUBSETS), choices=SUBSETS)

@@ -261,7 +261,7 @@ def summarise_rows(per_row: dict[str, dict[str, np.ndarray]], take: np.ndarray, 
     """Table rows (ROW_ORDER order) from per-window metrics, over the windows sel (all if None);
     each row gets its gap_recovered."""
     out = {}
-    for name in ROW_ORDER:
+    for name in [*ROW_ORDER, *(k for k in per_row if k not in ROW_ORDER)]:
         if name in per_row:
             per = per_row[name] if sel is None else {k: v[sel] for k, v in per_row[name].items()}
             out[name] = summarise(per, take if sel is None else take[sel])

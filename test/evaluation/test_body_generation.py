@@ -142,6 +142,7 @@ def test_quick_run_on_the_committed_models(tmp_path: Path) -> None:
         expected.insert(expected.index("regression"), "dsposer_embedding_total")
     else:
         assert "dsposer_embedding_total" in res["skipped_rows"]
+    expected += ["dsposer_live", "regression_live"]
     assert list(res["rows"]) == expected
     for row in res["rows"].values():
         for key in ROW_KEYS:

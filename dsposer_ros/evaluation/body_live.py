@@ -1,0 +1,169 @@
+"""Live rows of the body evaluation: what the live graph publishes, scored on the same windows.
+
+Offline (the paper's setting) a window of 40 frames is generated every 20 frames and each frame's
+body comes from a window that also saw up to 39 frames after it. Live (config/live.yaml) the
+imputer runs for every new frame on the window ending there, the generator makes that window with
+the previous window's codes kept (context, shift 1) and publishes its newest frame, smoothed by
+the One Euro filter relative to the head joint; so every body has seen no future frame. These
+rows run that: per contiguous run of test windows (one take, or part of one), the frames are
+stitched back into a sequence, every frame gets the window ending at it (imputed on that window
+alone, causally), windows are generated in order with the context (all sequences in lockstep, one
+batch per step), and the stream is cut back into the evaluation's windows and scored like every
+other row. The first window of a sequence answers all its frames at once (as the node does after
+a start). Random-span regimes draw their spans over the whole sequence, not per window.
+
+Rows: dsposer_live (the main generator at its defaults), regression_live (the regressor).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+from typing import Any, Final
+
+import numpy as np
+
+from dsposer_ros import skeleton
+from dsposer_ros.evaluation.body_metrics import window_metrics
+from dsposer_ros.evaluation.generalisation import EvalWindows, regime_visibility, run_imputer
+from dsposer_ros.geometry import rot6d_to_matrix
+from dsposer_ros.inference.body_generator import BodyWindowGenerator
+from dsposer_ros.inference.imputer import ImputedHands
+from dsposer_ros.signals.one_euro import OneEuroFilter
+
+LIVE_ROWS: Final = ("dsposer_live", "regression_live")
+# config/live.yaml's smoothing (min cutoff Hz, beta, derivative cutoff Hz)
+LIVE_SMOOTHING: Final = (1.0, 2.0, 5.0)
+_FIELDS: Final = ("mean", "aleatoric", "epistemic", "observed")
+
+
+def contiguous_runs(head: np.ndarray, take: np.ndarray, stride: int) -> list[np.ndarray]:
+    """Index runs of consecutive windows that continue each other (same take, the next window
+    starts `stride` frames later: the overlapping frames are equal)."""
+    t = head.shape[1]
+    runs: list[list[int]] = []
+    for i in range(len(head)):
+        follows = (
+            runs
+            and 0 < stride < t
+            and take[i] == take[runs[-1][-1]]
+            and np.array_equal(head[runs[-1][-1], stride:], head[i, : t - stride])
+        )
+        if follows:
+            runs[-1].append(i)
+        else:
+            runs.append([i])
+    return [np.asarray(r) for r in runs]
+
+
+def stitch(x: np.ndarray, run: np.ndarray, stride: int) -> np.ndarray:
+    """The frames (L, ...) of a run of windows x[run] (each (T, ...))."""
+    parts = [x[i, :stride] for i in run[:-1]] + [x[run[-1]]]
+    return np.concatenate(parts)
+
+
+def cut(seq: np.ndarray, n: int, stride: int, t: int) -> np.ndarray:
+    """Inverse of stitch: n windows (n, T, ...) of a sequence."""
+    return np.stack([seq[k * stride : k * stride + t] for k in range(n)])
+
+
+@dataclass
+class LiveSequence:
+    head: np.ndarray  # (L, 18)
+    hands: np.ndarray  # (L, 2, 9)
+    head_pose: np.ndarray  # (L, 7)
+    offsets_m: np.ndarray  # (22, 3)
+    vis: np.ndarray | None = None  # (L, 2)
+    imputed: list[ImputedHands] | None = None  # per live window, (L - T + 1) of (T, 2, D)
+
+
+def _windows_of(x: np.ndarray, t: int) -> np.ndarray:
+    """Every window (L - t + 1, t, ...) of a sequence (a view)."""
+    view = np.lib.stride_tricks.sliding_window_view(x, t, axis=0)
+    return np.moveaxis(view, -1, 1)
+
+
+def impute_live(imputer: Any, seq: LiveSequence, t: int) -> list[ImputedHands]:
+    """The imputer on every window ending at a frame, each on its own (as live)."""
+    assert seq.vis is not None
+    head, hands, vis = (_windows_of(a, t) for a in (seq.head, seq.hands, seq.vis))
+    out = run_imputer(imputer, np.ascontiguousarray(head), np.ascontiguousarray(hands),
+                      np.ascontiguousarray(vis))  # fmt: skip
+    return [ImputedHands(*(getattr(out, f)[k] for f in _FIELDS)) for k in range(len(head))]
+
+
+def _lockstep(n_windows: list[int]) -> Iterator[tuple[int, int]]:
+    """(step k, how many sequences are active) with sequences ordered longest first."""
+    for k in range(max(n_windows)):
+        yield k, sum(1 for n in n_windows if n > k)
+
+
+def generate_live(
+    generator: BodyWindowGenerator, seqs: list[LiveSequence], t: int, rng: np.random.Generator
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Joints (L, 22, 3) and rotations (L, 22, 3, 3) of every sequence as the live node makes
+    them: window k from window k-1's context (shift 1), its newest frame published; the first
+    window answers all its frames. Sequences must be ordered longest first."""
+    n_win = [len(s.head) - t + 1 for s in seqs]
+    if n_win != sorted(n_win, reverse=True) or min(n_win) < 1:
+        raise ValueError("sequences must be at least one window long and ordered longest first")
+    joints = [np.zeros((len(s.head), skeleton.NUM_JOINTS, 3)) for s in seqs]
+    rots = [np.zeros((len(s.head), skeleton.NUM_JOINTS, 3, 3)) for s in seqs]
+    context = None
+    for k, active in _lockstep(n_win):
+        group = seqs[:active]
+        head = np.stack([s.head[k : k + t] for s in group]).astype(np.float32)
+        hands = ImputedHands(*(np.stack([getattr(s.imputed[k], f) for s in group])  # type: ignore[index]
+                               for f in _FIELDS))  # fmt: skip
+        offsets = np.stack([s.offsets_m for s in group])
+        if context is not None and hasattr(context, "codes"):
+            context = type(context)(context.codes[:, :active])
+        out = generator.generate(head, hands, offsets, rng, context, 1 if k else 0)
+        context = out.context
+        frames = slice(0, t) if k == 0 else slice(t - 1, t)
+        for i in range(active):
+            joints[i][k + frames.start : k + frames.stop] = out.joints_m[i, frames]
+            rots[i][k + frames.start : k + frames.stop] = out.rotations[i, frames]
+    return list(zip(joints, rots, strict=True))
+
+
+def smooth_stream(joints: np.ndarray, fps: float, params: tuple[float, float, float]) -> np.ndarray:
+    """The node's One Euro smoothing of joints relative to the head joint (the head stays)."""
+    f = OneEuroFilter(*params)
+    out = joints.copy()
+    period_ns = round(1e9 / fps)
+    for i, frame in enumerate(joints):
+        head = frame[skeleton.HEAD]
+        out[i] = head + f(frame - head, i * period_ns)
+    return out
+
+
+def live_metrics(
+    models: Any, w: Any, regime: str, stride: int, seed: int, rows: tuple[str, ...] = LIVE_ROWS,
+    smoothing: tuple[float, float, float] | None = LIVE_SMOOTHING,
+) -> dict[str, dict[str, np.ndarray]]:
+    """Per-window metrics (aligned with w's windows) of the live rows under a regime."""
+    t = int(models.generator.window)
+    runs = contiguous_runs(w.head, w.take, stride)
+    runs.sort(key=len, reverse=True)  # longest first: the lockstep's active set is a prefix
+    seqs = []
+    for j, run in enumerate(runs):
+        seq = LiveSequence(*(stitch(a, run, stride) for a in (w.head, w.hands, w.head_pose)),
+                           offsets_m=w.offsets_m[run[0]])  # fmt: skip
+        one = EvalWindows(seq.head[None], seq.hands[None], seq.head_pose[None])
+        seq.vis = regime_visibility(regime, one, seed=seed + j)[0]
+        seq.imputed = impute_live(models.imputer, seq, t)
+        seqs.append(seq)
+    sources = {"dsposer_live": models.generator, "regression_live": models.regressor}
+    out = {}
+    for row in rows:
+        streams = generate_live(sources[row], seqs, t, np.random.default_rng(seed))
+        pos = np.zeros_like(w.joints)
+        rot = np.zeros((*w.joints.shape[:-1], 3, 3))
+        for run, (joints, rotations) in zip(runs, streams, strict=True):
+            if smoothing is not None:
+                joints = smooth_stream(joints, w.fps, smoothing)
+            pos[run] = cut(joints, len(run), stride, t)
+            rot[run] = cut(rotations, len(run), stride, t)
+        out[row] = window_metrics(pos, w.joints, rot, rot6d_to_matrix(w.joint_rot6d), w.fps)
+    return out
