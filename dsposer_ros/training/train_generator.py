@@ -20,11 +20,11 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 import torch
-from tqdm import tqdm
 
 from dsposer_ros.training.body_diffusion import BodyDenoiser, DiffusionConfig
 from dsposer_ros.training.diffusion_batches import (
@@ -45,6 +45,7 @@ from dsposer_ros.training.distributed import (
     wrap_model,
 )
 from dsposer_ros.training.onnx_init import OnnxInitError, state_dict_from_onnx
+from dsposer_ros.training.run_log import RunLog, out_of_time
 from dsposer_ros.training.schedule import lr_at
 
 CKPT_NAME = "ckpt.pt"
@@ -272,15 +273,15 @@ def train(args: argparse.Namespace, ctx: DistContext) -> list[dict]:
         )
         tmp.replace(ckpt_path)
 
-    records: list[dict] = []
-    log = (args.out / "log.jsonl").open("a") if ctx.is_main else None
-    bar = tqdm(
-        total=args.steps,
-        initial=step,
-        desc="train-generator",
-        mininterval=5.0,
-        disable=args.no_progress or not ctx.is_main,
-    )
+    def validation(with_mpjpe: bool) -> dict:
+        rec = token_metrics(unwrap(net), val, val_cond, seed=args.seed)
+        if with_mpjpe:
+            rec["val_mpjpe_cm"] = sampled_mpjpe(
+                unwrap(net), val, val_cond, args.vqvae, args.mpjpe_steps, args.mpjpe_windows
+            )
+        return rec
+
+    run_log = RunLog(args.out, ctx, args, step, "train-generator")
     net.train()
     while step < args.steps:
         idx = torch.randint(0, len(codes_all), (args.batch,), generator=batch_gen)
@@ -303,37 +304,23 @@ def train(args: argparse.Namespace, ctx: DistContext) -> list[dict]:
         torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
         opt.step()
         step += 1
-        bar.update(1)
-        timed_out = args.max_minutes is not None and elapsed > 60 * args.max_minutes
-        if step % args.eval_every == 0 or step == args.steps or timed_out:
+        run_log.bar.update(1)
+        timed_out = out_of_time(args, elapsed)
+        if run_log.due(step, timed_out):
             evals += 1
+            last = step == args.steps or timed_out
+            with_mpjpe = bool(args.mpjpe_every) and (evals % args.mpjpe_every == 0 or last)
             rec = {
                 "step": step,
                 "loss": all_reduce_mean(loss.item()),
                 "lr": opt.param_groups[0]["lr"],
                 "elapsed_s": round(elapsed, 1),
             }
-            if ctx.is_main:
-                rec.update(token_metrics(unwrap(net), val, val_cond, seed=args.seed))
-                last = step == args.steps or timed_out
-                if args.mpjpe_every and (evals % args.mpjpe_every == 0 or last):
-                    rec["val_mpjpe_cm"] = sampled_mpjpe(
-                        unwrap(net), val, val_cond, args.vqvae, args.mpjpe_steps, args.mpjpe_windows
-                    )
-                log.write(json.dumps(rec) + "\n")
-                log.flush()
-                tqdm.write(json.dumps(rec))
-                save()
-            records.append(rec)
+            run_log.record(rec, partial(validation, with_mpjpe), save)
         if timed_out:
-            if ctx.is_main:
-                tqdm.write(f"stopping at step {step}: --max-minutes reached")
+            run_log.stopping(step)
             break
-    bar.close()
-    save()
-    if log is not None:
-        log.close()
-    return records
+    return run_log.close(save)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -19,14 +19,12 @@ step is the one a single process takes on the whole batch. Only rank 0 evaluates
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 
 import numpy as np
 import torch
 from torch import nn
-from tqdm import tqdm
 
 from dsposer_ros.inference.hand_window import (
     CanonicalisationConfig,
@@ -58,6 +56,7 @@ from dsposer_ros.training.imputer_model import (
     decompose_uncertainty,
 )
 from dsposer_ros.training.residual_imputer import build_imputer
+from dsposer_ros.training.run_log import RunLog, out_of_time
 from dsposer_ros.training.schedule import lr_at
 
 CKPT_NAME = "ckpt.pt"
@@ -255,7 +254,7 @@ def main(argv: list[str] | None = None) -> int:
     return run_trainer(train, build_parser().parse_args(argv))
 
 
-def train(args: argparse.Namespace, ctx: DistContext) -> None:
+def train(args: argparse.Namespace, ctx: DistContext) -> list[dict]:
     torch.set_num_threads(args.threads)
     ckpt_path = args.out / CKPT_NAME
     ckpt = torch.load(ckpt_path, weights_only=False) if ckpt_path.exists() else None
@@ -300,12 +299,15 @@ def train(args: argparse.Namespace, ctx: DistContext) -> None:
                    ckpt_path.with_suffix(".tmp"))
         ckpt_path.with_suffix(".tmp").replace(ckpt_path)
 
-    log = (args.out / "log.jsonl").open("a") if ctx.is_main else None
     m = cfg.n_members
     b = args.batch // ctx.world_size
     t_start = time.time()
-    bar = tqdm(total=args.steps, initial=step, desc="train", mininterval=5.0,
-               disable=not ctx.is_main)
+
+    def validation() -> dict:
+        return {f"val_{regime}_{k}": v for regime, data in val.items()
+                for k, v in evaluate(unwrap(net), data, prep.norm).items()}  # fmt: skip
+
+    run_log = RunLog(args.out, ctx, args, step, "train")
     net.train()
     while step < args.steps:
         head, hands, vis = train.world(m * args.batch)  # own windows per member
@@ -330,28 +332,17 @@ def train(args: argparse.Namespace, ctx: DistContext) -> None:
         torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
         opt.step()
         step += 1
-        bar.update(1)
-        bar.set_postfix(loss=f"{loss.item():.3f}", refresh=False)
-        timed_out = args.max_minutes is not None and elapsed - origin[1] > 60 * args.max_minutes
-        if step % args.eval_every == 0 or step == args.steps or timed_out:
+        run_log.bar.update(1)
+        run_log.bar.set_postfix(loss=f"{loss.item():.3f}", refresh=False)
+        timed_out = out_of_time(args, elapsed, origin[1])
+        if run_log.due(step, timed_out):
             rec = {"step": step, "loss": all_reduce_mean(loss.item()),
                    "lr": opt.param_groups[0]["lr"], "elapsed_s": round(elapsed, 1)}
-            if ctx.is_main:
-                for regime, data in val.items():
-                    rec.update({f"val_{regime}_{k}": v
-                                for k, v in evaluate(unwrap(net), data, prep.norm).items()})
-                log.write(json.dumps(rec) + "\n")
-                log.flush()
-                tqdm.write(json.dumps(rec))
-                save()
+            run_log.record(rec, validation, save)
         if timed_out:
-            if ctx.is_main:
-                tqdm.write(f"stopping at step {step}: --max-minutes reached")
+            run_log.stopping(step)
             break
-    bar.close()
-    save()
-    if log is not None:
-        log.close()
+    return run_log.close(save)
 
 
 if __name__ == "__main__":

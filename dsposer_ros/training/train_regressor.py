@@ -20,13 +20,11 @@ its conditions, and trains on its share; only rank 0 evaluates, logs and saves.
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 
 import numpy as np
 import torch
-from tqdm import tqdm
 
 from dsposer_ros.inference.body_condition import (
     GUIDANCE_MODES,
@@ -47,6 +45,7 @@ from dsposer_ros.training.distributed import (
     unwrap,
     wrap_model,
 )
+from dsposer_ros.training.run_log import RunLog, out_of_time
 from dsposer_ros.training.schedule import lr_at
 from dsposer_ros.training.train_vqvae import schedule_origin
 
@@ -282,15 +281,11 @@ def train(args: argparse.Namespace, ctx: DistContext | None = None) -> list[dict
         )
         tmp.replace(ckpt_path)
 
-    records: list[dict] = []
-    log = (args.out / "log.jsonl").open("a") if ctx.is_main else None
-    bar = tqdm(
-        total=args.steps,
-        initial=step,
-        desc="train-regressor",
-        mininterval=5.0,
-        disable=args.no_progress or not ctx.is_main,
-    )
+    def validation() -> dict:
+        return {f"val_{name}_cm": round(val_mpjpe_cm(unwrap(net), val, c), 4)
+                for name, c in val_cond.items()}  # fmt: skip
+
+    run_log = RunLog(args.out, ctx, args, step, "train-regressor")
     model.train()
     n = len(data["head"])
     while step < args.steps:
@@ -311,9 +306,9 @@ def train(args: argparse.Namespace, ctx: DistContext | None = None) -> list[dict
         torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
         opt.step()
         step += 1
-        bar.update(1)
-        timed_out = args.max_minutes is not None and elapsed - origin[1] > 60 * args.max_minutes
-        if step % args.eval_every == 0 or step == args.steps or timed_out:
+        run_log.bar.update(1)
+        timed_out = out_of_time(args, elapsed, origin[1])
+        if run_log.due(step, timed_out):
             rec = {
                 "step": step,
                 "loss": all_reduce_mean(loss.item()),
@@ -321,23 +316,11 @@ def train(args: argparse.Namespace, ctx: DistContext | None = None) -> list[dict
                 "lr": opt.param_groups[0]["lr"],
                 "elapsed_s": round(elapsed, 1),
             }
-            if ctx.is_main:
-                for name, c in val_cond.items():
-                    rec[f"val_{name}_cm"] = round(val_mpjpe_cm(unwrap(net), val, c), 4)
-                log.write(json.dumps(rec) + "\n")
-                log.flush()
-                tqdm.write(json.dumps(rec))
-                save()
-            records.append(rec)
+            run_log.record(rec, validation, save)
         if timed_out:
-            if ctx.is_main:
-                tqdm.write(f"stopping at step {step}: --max-minutes reached")
+            run_log.stopping(step)
             break
-    bar.close()
-    save()
-    if log is not None:
-        log.close()
-    return records
+    return run_log.close(save)
 
 
 def main(argv: list[str] | None = None) -> int:

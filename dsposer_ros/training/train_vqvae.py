@@ -15,12 +15,10 @@ schedule, or with --resume-schedule restart on a new warm-up and cosine over thi
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 
 import torch
-from tqdm import tqdm
 
 from dsposer_ros.training.body_data import TakeFrames, batch_windows, from_arrays, synthetic_takes
 from dsposer_ros.training.body_vqvae import (
@@ -40,6 +38,7 @@ from dsposer_ros.training.distributed import (
     unwrap,
     wrap_model,
 )
+from dsposer_ros.training.run_log import RunLog, out_of_time
 from dsposer_ros.training.schedule import lr_at
 
 CKPT_NAME = "ckpt.pt"
@@ -245,15 +244,7 @@ def train(args: argparse.Namespace, ctx: DistContext) -> list[dict]:
         )
         tmp.replace(ckpt_path)
 
-    records: list[dict] = []
-    log = (args.out / "log.jsonl").open("a") if ctx.is_main else None
-    bar = tqdm(
-        total=args.steps,
-        initial=step,
-        desc="train-vqvae",
-        mininterval=5.0,
-        disable=args.no_progress or not ctx.is_main,
-    )
+    run_log = RunLog(args.out, ctx, args, step, "train-vqvae")
     net.train()
     while step < args.steps:
         idx = torch.randint(0, train_data.num_windows, (args.batch,), generator=batch_gen)
@@ -270,9 +261,9 @@ def train(args: argparse.Namespace, ctx: DistContext) -> list[dict]:
         torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
         opt.step()
         step += 1
-        bar.update(1)
-        timed_out = args.max_minutes is not None and elapsed - origin[1] > 60 * args.max_minutes
-        if step % args.eval_every == 0 or step == args.steps or timed_out:
+        run_log.bar.update(1)
+        timed_out = out_of_time(args, elapsed, origin[1])
+        if run_log.due(step, timed_out):
             rec_ = {
                 "step": step,
                 "loss": all_reduce_mean(loss.item()),
@@ -282,22 +273,11 @@ def train(args: argparse.Namespace, ctx: DistContext) -> list[dict]:
                 "lr": opt.param_groups[0]["lr"],
                 "elapsed_s": round(elapsed, 1),
             }
-            if ctx.is_main:
-                rec_.update(evaluate(unwrap(net), val_data))
-                log.write(json.dumps(rec_) + "\n")
-                log.flush()
-                tqdm.write(json.dumps(rec_))
-                save()
-            records.append(rec_)
+            run_log.record(rec_, lambda: evaluate(unwrap(net), val_data), save)
         if timed_out:
-            if ctx.is_main:
-                tqdm.write(f"stopping at step {step}: --max-minutes reached")
+            run_log.stopping(step)
             break
-    bar.close()
-    save()
-    if log is not None:
-        log.close()
-    return records
+    return run_log.close(save)
 
 
 def main(argv: list[str] | None = None) -> int:
