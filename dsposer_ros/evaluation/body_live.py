@@ -118,12 +118,14 @@ def generate_live(
         offsets = np.stack([s.offsets_m for s in group])
         if context is not None and hasattr(context, "codes"):
             context = type(context)(context.codes[:, :active])
-        out = generator.generate(head, hands, offsets, rng, context, 1 if k else 0)
+        # the first window gives all its frames, every later one its newest (decoded alone)
+        newest = None if k == 0 else 1
+        out = generator.generate(head, hands, offsets, rng, context, 1 if k else 0, newest=newest)
         context = out.context
-        frames = slice(0, t) if k == 0 else slice(t - 1, t)
+        frames = slice(k, k + t) if k == 0 else slice(k + t - 1, k + t)
         for i in range(active):
-            joints[i][k + frames.start : k + frames.stop] = out.joints_m[i, frames]
-            rots[i][k + frames.start : k + frames.stop] = out.rotations[i, frames]
+            joints[i][frames] = out.joints_m[i]
+            rots[i][frames] = out.rotations[i]
     return list(zip(joints, rots, strict=True))
 
 

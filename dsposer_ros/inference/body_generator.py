@@ -15,7 +15,8 @@ own joint positions around it gives position_std_m.
 Continuity between windows: ``context`` is whatever the previous call returned in
 GeneratedBodies.context, with ``shift`` the number of frames the window has moved since. A
 generator that can reuse it (the diffusion model keeps the codes of frames it already generated)
-does; others ignore it.
+does; others ignore it. ``newest`` (None: all) limits the returned frames to the newest ones
+of each window, which is all a live stream publishes (see assemble_bodies).
 """
 
 from __future__ import annotations
@@ -68,26 +69,41 @@ class BodyWindowGenerator(Protocol):
         rng: np.random.Generator | None = None,
         context: Any = None,
         shift: int = 0,
+        newest: int | None = None,
     ) -> GeneratedBodies: ...
 
 
 def assemble_bodies(
-    samples: np.ndarray, offsets_m: np.ndarray, head: np.ndarray, context: Any = None
+    samples: np.ndarray,
+    offsets_m: np.ndarray,
+    head: np.ndarray,
+    context: Any = None,
+    newest: int | None = None,
 ) -> GeneratedBodies:
-    """Body-vector samples (S, B, T, 132) of windows with head (B, T, 18) -> world bodies."""
+    """Body-vector samples (S, B, T, 132) of windows with head (B, T, 18) -> world bodies.
+
+    newest: decode only the newest frames of each window (the stream publishes one or two of
+    forty live); those frames come out exactly as in the whole window's decoding, the canonical
+    frame being the window's either way."""
     if samples.ndim != 4 or samples.shape[-1] != BODY_DIM:
         raise ModelError(f"expected body samples (S, B, T, {BODY_DIM}), got {samples.shape}")
     head = np.asarray(head, dtype=np.float64)
     frame = canonical_frame(head)
+    if newest is not None:
+        n = max(1, min(int(newest), samples.shape[2]))
+        samples, head = samples[:, :, -n:], head[:, -n:]
     head_m = head[..., HEAD_POSITION]
     mean = samples.mean(axis=0)
-    joints, rot = decode_body(mean, offsets_m, frame, head_m)
-    if samples.shape[0] > 1:
-        each, _ = decode_body(samples, offsets_m[None], frame, head_m[None])
-        std = np.sqrt(((each - joints[None]) ** 2).sum(-1).mean(0))
+    s = samples.shape[0]
+    # the mean and every sample through one FK: FK's cost is Python per joint, not per frame
+    stacked = np.concatenate([mean[None], samples]) if s > 1 else mean[None]
+    each, rot = decode_body(stacked, offsets_m[None], frame, head_m[None])
+    joints, rot = each[0], rot[0]
+    if s > 1:
+        std = np.sqrt(((each[1:] - joints[None]) ** 2).sum(-1).mean(0))
     else:
         std = np.zeros(joints.shape[:-1])
-    return GeneratedBodies(joints, rot, std, mean.astype(np.float32), samples.shape[0], context)
+    return GeneratedBodies(joints, rot, std, mean.astype(np.float32), s, context)
 
 
 def default_offsets(meta: dict) -> np.ndarray:

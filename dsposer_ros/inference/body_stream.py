@@ -120,7 +120,8 @@ class BodyStream:
     _heads: list[HeadPose] = field(default_factory=list, init=False)  # stamp order
     _stamps: list[int] = field(default_factory=list, init=False)
     _pending: deque[_Pending] = field(default_factory=deque, init=False)
-    _last: WindowBodies | None = field(default=None, init=False)
+    _last: WindowBodies | None = field(default=None, init=False)  # its newest frames' bodies
+    _last_stamps: np.ndarray | None = field(default=None, init=False)  # all its frames
     _window_serial: int = field(default=0, init=False)
     _published_ns: int | None = field(default=None, init=False)  # newest head pose answered
     _last_body: Body | None = field(default=None, init=False)
@@ -152,7 +153,7 @@ class BodyStream:
         self._stamps.append(pose.stamp_ns)
         self._trim(events)
         if self._last is not None and self._covered(pose.stamp_ns, self._last):
-            self._answer(self._last, [pose], events)
+            self._answer(self._last, [pose], events, self._first_covered(self._last_stamps))
         self._process_ready(events)
         return events
 
@@ -186,6 +187,7 @@ class BodyStream:
         self._stamps.clear()
         self._pending.clear()
         self._last = None
+        self._last_stamps = None
         self._published_ns = None
         self._last_body = None
         if self.smoothing is not None:
@@ -231,17 +233,30 @@ class BodyStream:
         started = self.clock()
         try:
             bodies = generate_window(
-                self.generator, stamps, head, window.hands, self.offsets_m, self.rng, context, shift
-            )
+                self.generator, stamps, head, window.hands, self.offsets_m, self.rng, context,
+                shift, self._frames_needed(stamps),
+            )  # fmt: skip
         except (DsposerError, ValueError) as err:
             events.drops.append(f"generation failed: {type(err).__name__}")
             return
         events.generation_s.append(self.clock() - started)
         self._window_serial += 1
         bodies = self._blend(bodies)
-        self._last = bodies
+        self._last, self._last_stamps = bodies, stamps
         self._answer(bodies, self._unanswered(int(bodies.stamps_ns[-1]) + self._ahead_ns),
-                     events)  # fmt: skip
+                     events, self._first_covered(stamps))  # fmt: skip
+
+    def _frames_needed(self, stamps: np.ndarray) -> int | None:
+        """How many of the window's newest frames can still be published or blended from: those
+        from the frame at or before the newest head pose answered on (a later head pose's nearest
+        frame is there or later; the border frame, that pose's nearest, too); None: all."""
+        if self._published_ns is None:
+            return None
+        i = int(np.searchsorted(stamps, self._published_ns, side="right"))
+        return None if i == 0 else len(stamps) - (i - 1)
+
+    def _first_covered(self, stamps: np.ndarray) -> int:
+        return int(stamps[0]) - self.period_ns // 2
 
     def _blend(self, bodies: WindowBodies) -> WindowBodies:
         last = self._last_body
@@ -253,9 +268,11 @@ class BodyStream:
         return blend_border(bodies, int(index[0]), last.rotations, self.offsets_m,
                             self.blend_frames)  # fmt: skip
 
-    def _answer(self, bodies: WindowBodies, poses: list[HeadPose], events: BodyEvents) -> None:
-        first_covered = int(bodies.stamps_ns[0]) - self.period_ns // 2
-        # Nearest frame, the earlier on a tie: frame k covers (mid_{k-1}, mid_k].
+    def _answer(
+        self, bodies: WindowBodies, poses: list[HeadPose], events: BodyEvents, first_covered: int
+    ) -> None:
+        # first_covered: half a period before the window's first frame (bodies may hold only its
+        # newest frames). Nearest frame, the earlier on a tie: frame k covers (mid_{k-1}, mid_k].
         mids = (bodies.stamps_ns[:-1] + bodies.stamps_ns[1:]) // 2
         for pose in poses:
             if pose.stamp_ns < first_covered:
@@ -305,13 +322,13 @@ class BodyStream:
         """The imputer's frame before `stamp_ns`, where the previous window shows it: the
         window's predecessor there (overlapping windows), or its newest frame if it ends
         about a period before (windows that just touch); None otherwise (after a reset)."""
-        last = self._last
+        last = self._last_stamps
         if last is None:
             return None
-        earlier = last.stamps_ns[last.stamps_ns < stamp_ns]
+        earlier = last[last < stamp_ns]
         if not earlier.size:
             return None
-        if earlier.size == last.stamps_ns.size and stamp_ns - earlier[-1] > 1.5 * self.period_ns:
+        if earlier.size == last.size and stamp_ns - earlier[-1] > 1.5 * self.period_ns:
             return None
         return self._pose_at(int(earlier[-1]))
 

@@ -37,7 +37,7 @@ from dsposer_ros.signals.tracking import head_signal_from_poses
 
 @dataclass(frozen=True)
 class WindowBodies:
-    """Bodies of one window's frames (world frame): stamps (T,) ns, joints_m (T, 22, 3),
+    """Bodies of one window's (newest) frames (world frame): stamps (T,) ns, joints_m (T, 22, 3),
     rotations (T, 22, 3, 3) global, position_std_m (T, 22); context for the next window."""
 
     stamps_ns: np.ndarray
@@ -76,10 +76,12 @@ def generate_window(
     rng: np.random.Generator | None,
     context: Any = None,
     shift: int = 0,
+    newest: int | None = None,
 ) -> WindowBodies:
     """Stamps (T,), head (T, 18) and imputed hands (T, 2, D) of one window -> bodies of its
-    newest min(T, T_w) frames. ModelError when the generator fails or returns non-finite or
-    misshapen bodies."""
+    newest min(T, T_w) frames, or of its newest `newest` frames only (what a stream still has to
+    publish; decoding them alone saves most of the forward kinematics). ModelError when the
+    generator fails or returns non-finite or misshapen bodies."""
     t, length = head.shape[0], int(generator.window)
     keep = slice(max(0, t - length), t)
     n_pad = max(0, length - (keep.stop - keep.start))
@@ -90,11 +92,13 @@ def generate_window(
         np.concatenate([np.zeros((n_pad, 2), bool), imputed.observed[keep]])[None],
     )
     head_in = _pad(np.asarray(head)[keep], n_pad)[None].astype(np.float32)
-    out = generator.generate(head_in, hands, offsets_m[None], rng, context, shift)
     n = keep.stop - keep.start
-    joints = np.asarray(out.joints_m, np.float64)[0, n_pad:]
-    rotations = np.asarray(out.rotations, np.float64)[0, n_pad:]
-    std = np.asarray(out.position_std_m, np.float64)[0, n_pad:]
+    if newest is not None:
+        n = max(1, min(int(newest), n))
+    out = generator.generate(head_in, hands, offsets_m[None], rng, context, shift, newest=n)
+    joints = np.asarray(out.joints_m, np.float64)[0, -n:]
+    rotations = np.asarray(out.rotations, np.float64)[0, -n:]
+    std = np.asarray(out.position_std_m, np.float64)[0, -n:]
     if (
         joints.shape != (n, skeleton.NUM_JOINTS, 3)
         or rotations.shape != (n, skeleton.NUM_JOINTS, 3, 3)
@@ -104,8 +108,9 @@ def generate_window(
     if not (np.all(np.isfinite(joints)) and np.all(np.isfinite(rotations))):
         raise ModelError("generator returned non-finite bodies")
     return WindowBodies(
-        np.asarray(stamps_ns)[keep], joints, rotations, std, int(out.num_samples), out.context
-    )
+        np.asarray(stamps_ns)[keep][-n:], joints, rotations, std, int(out.num_samples),
+        out.context,
+    )  # fmt: skip
 
 
 def place_on_head(

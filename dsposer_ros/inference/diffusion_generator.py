@@ -155,8 +155,10 @@ class DiffusionBodyGenerator:
         context: Any = None,
         shift: int = 0,
         guidance: str | None = None,
+        newest: int | None = None,
     ) -> GeneratedBodies:
-        """guidance: this call's mode instead of the configured one (e.g. "head_only")."""
+        """guidance: this call's mode instead of the configured one (e.g. "head_only");
+        newest: bodies of the newest frames only (the context still covers the window)."""
         head = np.asarray(head, dtype=np.float64)
         if head.ndim != 3 or head.shape[1] != self.window:
             raise ModelError(f"head must be (B, {self.window}, 18), got {head.shape}")
@@ -180,7 +182,7 @@ class DiffusionBodyGenerator:
         offsets = self.offsets_m if offsets_m is None else np.asarray(offsets_m, np.float64)
         offsets = np.broadcast_to(offsets, (b, *self.offsets_m.shape))
         ctx = DiffusionContext(codes.reshape(self.samples, b, self.window))
-        return assemble_bodies(body.astype(np.float64), offsets, head, ctx)
+        return assemble_bodies(body.astype(np.float64), offsets, head, ctx, newest)
 
     def generate_head_only(
         self,

@@ -100,9 +100,10 @@ class RegressionBodyGenerator:
         rng: np.random.Generator | None = None,
         context: Any = None,
         shift: int = 0,
+        newest: int | None = None,
     ) -> GeneratedBodies:
         body = self.regress(self.conditions(head, imputed, rng))
-        return assemble_bodies(body[None], offsets_m, head)
+        return assemble_bodies(body[None], offsets_m, head, newest=newest)
 
     def generate_head_only(self, head: np.ndarray, offsets_m: np.ndarray) -> GeneratedBodies:
         """Bodies from the head alone (no hand given: the head-only row)."""

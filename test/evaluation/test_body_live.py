@@ -61,7 +61,7 @@ class _RecordingGenerator:
     def __init__(self) -> None:
         self.calls: list[tuple[int, int, int | None]] = []
 
-    def generate(self, head, imputed, offsets_m, rng, context=None, shift=0) -> _Out:
+    def generate(self, head, imputed, offsets_m, rng, context=None, shift=0, newest=None) -> _Out:
         b = head.shape[0]
         if context is not None:
             assert context.codes.shape == (1, b, T)  # sliced to the active sequences
@@ -71,7 +71,8 @@ class _RecordingGenerator:
         joints[..., 0] = head[:, :1, :1]  # the window's first frame's value
         joints[..., 1] = np.arange(T)[None, :, None]
         rot = np.broadcast_to(np.eye(3), (b, T, skeleton.NUM_JOINTS, 3, 3)).copy()
-        return _Out(joints, rot, _Context(head[None, :, :, 0].copy()))
+        n = T if newest is None else newest  # the newest frames only, as the real generators
+        return _Out(joints[:, -n:], rot[:, -n:], _Context(head[None, :, :, 0].copy()))
 
 
 def _sequence(length: int, start: float) -> LiveSequence:

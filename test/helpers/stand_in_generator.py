@@ -36,6 +36,7 @@ class StandInGenerator:
         rng: np.random.Generator | None = None,
         context: Any = None,
         shift: int = 0,
+        newest: int | None = None,
     ) -> GeneratedBodies:
         self.calls.append((context, shift, head.shape))
         b, t = head.shape[:2]
@@ -45,4 +46,4 @@ class StandInGenerator:
             np.array([0.0, angle, 0.0])
         )
         body = matrix_to_rot6d(local).reshape(b, t, -1)
-        return assemble_bodies(body[None], offsets_m, head, context=len(self.calls))
+        return assemble_bodies(body[None], offsets_m, head, len(self.calls), newest)

@@ -6,6 +6,8 @@ import numpy as np
 from helpers.stand_in_generator import OFFSETS_M, StandInGenerator
 
 from dsposer_ros import skeleton
+from dsposer_ros.geometry import axis_angle_to_matrix, matrix_to_rot6d
+from dsposer_ros.inference.body_generator import assemble_bodies
 from dsposer_ros.inference.body_stream import BodyStream, HeadPose, ImputedWindow
 from dsposer_ros.inference.frame_sync import Frame, SlidingWindow
 from dsposer_ros.inference.imputer import ImputedHands
@@ -227,3 +229,51 @@ def test_smoothing_takes_out_flicker_and_keeps_the_head_on_the_headset() -> None
         rel = np.stack([b.joints_m[wrist] - b.joints_m[skeleton.HEAD] for b in bodies[40:]])
         flicker[smoothing is None] = float(np.linalg.norm(np.diff(rel, axis=0), axis=-1).mean())
     assert flicker[False] < 0.3 * flicker[True]
+
+
+class PerFrame(StandInGenerator):
+    """A body that differs on every frame (the elbow follows the head's x), so a stream that
+    took the wrong frame of a window would show it."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.newest: list[int | None] = []
+
+    def generate(self, head, imputed, offsets_m, rng=None, context=None, shift=0, newest=None):  # type: ignore[override]
+        self.newest.append(newest)
+        self.calls.append((context, shift, head.shape))
+        b, t = head.shape[:2]
+        local = np.broadcast_to(np.eye(3), (b, t, skeleton.NUM_JOINTS, 3, 3)).copy()
+        axis = np.zeros((b, t, 3))
+        axis[..., 1] = np.asarray(head[..., 0], np.float64) + 0.1 * len(self.calls)
+        local[..., skeleton.JOINT_INDEX["left_elbow"], :, :] = axis_angle_to_matrix(axis)
+        body = matrix_to_rot6d(local).reshape(b, t, -1)
+        return assemble_bodies(body[None], offsets_m, head, len(self.calls), newest)
+
+
+class DecodingEveryFrame(BodyStream):
+    def _frames_needed(self, stamps: np.ndarray) -> None:
+        return None
+
+
+def test_decoding_only_the_newest_frames_publishes_the_same_bodies() -> None:
+    """The stream asks for the frames it can still publish or blend from (live: two of forty);
+    what it publishes is what decoding every frame gives, at 30 and 60 Hz, strides 1 and 20,
+    with blending, carrying ahead and an imputer reset in the middle."""
+    for rate, stride, blend, carry in ((30, 1, 0, 0.5), (60, 1, 3, 0.75), (60, 20, 5, 0.5)):
+        out, asked = {}, {}
+        for kind in (DecodingEveryFrame, BodyStream):
+            gen = PerFrame()
+            stream = kind(gen, OFFSETS_M, blend_frames=blend, carry_ahead=carry)
+            heads = [head(i, rate) for i in range(6 * rate)]
+            frames = [h.stamp_ns for h in heads[:: rate // 30]]
+            gap = set(frames[70:110])  # the imputer resets: no frames for 40 frames
+            bodies = run_offline(stream, heads, [f for f in frames if f not in gap], stride)
+            out[kind] = [(b.stamp_ns, b.frame_ns, b.joints_m, b.rotations) for b in bodies]
+            asked[kind] = gen.newest
+        assert len(out[BodyStream]) == len(out[DecodingEveryFrame]) > 100
+        for a, b in zip(out[DecodingEveryFrame], out[BodyStream], strict=True):
+            assert a[:2] == b[:2]
+            assert np.array_equal(a[2], b[2]) and np.array_equal(a[3], b[3])
+        newest = [n for n in asked[BodyStream] if n is not None]
+        assert max(newest) == (2 if stride == 1 else 21)  # the border frame and what is new
