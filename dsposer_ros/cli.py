@@ -33,6 +33,8 @@ DELEGATED = {
                          "export the body regressor to ONNX + body_generator.json"),
     "evaluate-body": ("dsposer_ros.evaluation.body_generation",
                       "body generation metrics (Table 1) per regime and subset"),
+    "sweep-smoothing": ("dsposer_ros.evaluation.smoothing_sweep",
+                        "choose the live output smoothing on a split (validation)"),
     "plain-mlp-baseline": ("dsposer_ros.training.plain_mlp_baseline",
                            "issue 10's yardstick: a plain MLP trained for minutes, test MPJPE"),
     "train-generator": ("dsposer_ros.training.train_generator",

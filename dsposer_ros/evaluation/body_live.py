@@ -140,11 +140,11 @@ def smooth_stream(joints: np.ndarray, fps: float, params: tuple[float, float, fl
     return out
 
 
-def live_metrics(
-    models: Any, w: Any, regime: str, stride: int, seed: int, rows: tuple[str, ...] = LIVE_ROWS,
-    smoothing: tuple[float, float, float] | None = LIVE_SMOOTHING,
-) -> dict[str, dict[str, np.ndarray]]:
-    """Per-window metrics (aligned with w's windows) of the live rows under a regime."""
+def live_streams(
+    models: Any, w: Any, regime: str, stride: int, seed: int, rows: tuple[str, ...] = LIVE_ROWS
+) -> tuple[list[np.ndarray], dict[str, list[tuple[np.ndarray, np.ndarray]]]]:
+    """The contiguous runs of w's windows (longest first) and, per live row, the unsmoothed
+    stream (joints, rotations) of each run under a regime."""
     t = int(models.generator.window)
     runs = contiguous_runs(w.head, w.take, stride)
     runs.sort(key=len, reverse=True)  # longest first: the lockstep's active set is a prefix
@@ -157,15 +157,31 @@ def live_metrics(
         seq.imputed = impute_live(models.imputer, seq, t)
         seqs.append(seq)
     sources = {"dsposer_live": models.generator, "regression_live": models.regressor}
-    out = {}
-    for row in rows:
-        streams = generate_live(sources[row], seqs, t, np.random.default_rng(seed))
-        pos = np.zeros_like(w.joints)
-        rot = np.zeros((*w.joints.shape[:-1], 3, 3))
-        for run, (joints, rotations) in zip(runs, streams, strict=True):
-            if smoothing is not None:
-                joints = smooth_stream(joints, w.fps, smoothing)
-            pos[run] = cut(joints, len(run), stride, t)
-            rot[run] = cut(rotations, len(run), stride, t)
-        out[row] = window_metrics(pos, w.joints, rot, rot6d_to_matrix(w.joint_rot6d), w.fps)
-    return out
+    streams = {row: generate_live(sources[row], seqs, t, np.random.default_rng(seed))
+               for row in rows}  # fmt: skip
+    return runs, streams
+
+
+def score_live(
+    w: Any, runs: list[np.ndarray], streams: list[tuple[np.ndarray, np.ndarray]], stride: int,
+    t: int, smoothing: tuple[float, float, float] | None = LIVE_SMOOTHING,
+) -> dict[str, np.ndarray]:
+    """Per-window metrics (aligned with w's windows) of one row's streams, smoothed."""
+    pos = np.zeros_like(w.joints)
+    rot = np.zeros((*w.joints.shape[:-1], 3, 3))
+    for run, (joints, rotations) in zip(runs, streams, strict=True):
+        if smoothing is not None:
+            joints = smooth_stream(joints, w.fps, smoothing)
+        pos[run] = cut(joints, len(run), stride, t)
+        rot[run] = cut(rotations, len(run), stride, t)
+    return window_metrics(pos, w.joints, rot, rot6d_to_matrix(w.joint_rot6d), w.fps)
+
+
+def live_metrics(
+    models: Any, w: Any, regime: str, stride: int, seed: int, rows: tuple[str, ...] = LIVE_ROWS,
+    smoothing: tuple[float, float, float] | None = LIVE_SMOOTHING,
+) -> dict[str, dict[str, np.ndarray]]:
+    """Per-window metrics (aligned with w's windows) of the live rows under a regime."""
+    t = int(models.generator.window)
+    runs, streams = live_streams(models, w, regime, stride, seed, rows)
+    return {row: score_live(w, runs, streams[row], stride, t, smoothing) for row in rows}
