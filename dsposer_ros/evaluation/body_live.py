@@ -19,9 +19,11 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Final
 
 import numpy as np
+import yaml
 
 from dsposer_ros import skeleton
 from dsposer_ros.evaluation.body_metrics import window_metrics
@@ -29,11 +31,26 @@ from dsposer_ros.evaluation.generalisation import EvalWindows, regime_visibility
 from dsposer_ros.geometry import rot6d_to_matrix
 from dsposer_ros.inference.body_generator import BodyWindowGenerator
 from dsposer_ros.inference.imputer import ImputedHands
+from dsposer_ros.resources import find_resource
 from dsposer_ros.signals.one_euro import OneEuroFilter
 
 LIVE_ROWS: Final = ("dsposer_live", "regression_live")
-# config/live.yaml's smoothing (min cutoff Hz, beta, derivative cutoff Hz)
-LIVE_SMOOTHING: Final = (1.0, 2.0, 5.0)
+
+
+def live_smoothing(path: Path | None = None) -> tuple[float, float, float] | None:
+    """The body generator's smoothing in config/live.yaml (min cutoff Hz, beta, derivative
+    cutoff Hz; None where it is off): the live rows score what the live graph is configured to
+    publish, read from the same file, not a copy."""
+    path = path or find_resource("config/live.yaml")
+    params = yaml.safe_load(path.read_text())["body_generator"]["ros__parameters"]
+    cutoff = float(params.get("smoothing_min_cutoff_hz", 0.0))
+    if cutoff <= 0:
+        return None
+    beta = float(params.get("smoothing_beta", 2.0))
+    return (cutoff, beta, float(params.get("smoothing_derivative_cutoff_hz", 5.0)))
+
+
+LIVE_SMOOTHING: Final = live_smoothing()
 _FIELDS: Final = ("mean", "aleatoric", "epistemic", "observed")
 
 

@@ -30,14 +30,14 @@ DEFAULT_SETTINGS = (
 
 
 def parse_setting(text: str) -> tuple[float, float, float] | None:
-    """ "off" or "MIN_CUTOFF_HZ:BETA[:DERIVATIVE_CUTOFF_HZ]" (derivative cutoff 1 Hz if left out,
-    the filter's default)."""
+    """ "off" or "MIN_CUTOFF_HZ:BETA[:DERIVATIVE_CUTOFF_HZ]" (derivative cutoff 5 Hz if left out,
+    the node's default)."""
     if text == "off":
         return None
     values = [float(v) for v in text.split(":")]
     if not 2 <= len(values) <= 3 or min(values) < 0:
         raise ValueError(f"bad smoothing {text!r}: MIN_CUTOFF_HZ:BETA[:DERIVATIVE_CUTOFF_HZ]")
-    return (values[0], values[1], values[2] if len(values) == 3 else 1.0)
+    return (values[0], values[1], values[2] if len(values) == 3 else 5.0)
 
 
 def choose(scores: dict[str, dict[str, float]], jitter_limit: float) -> str | None:

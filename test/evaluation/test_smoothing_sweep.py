@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dsposer_ros.evaluation.body_live import LIVE_SMOOTHING
+from dsposer_ros.evaluation.body_live import LIVE_SMOOTHING, live_smoothing
 from dsposer_ros.evaluation.smoothing_sweep import choose, main, parse_setting
 
 REPO = Path(__file__).resolve().parents[2]
@@ -18,10 +18,19 @@ REPO = Path(__file__).resolve().parents[2]
 def test_settings() -> None:
     assert parse_setting("off") is None
     assert parse_setting("1:2:5") == (1.0, 2.0, 5.0)
-    assert parse_setting("0.5:8") == (0.5, 8.0, 1.0)
+    assert parse_setting("0.5:8") == (0.5, 8.0, 5.0)
     for bad in ("1", "1:2:3:4", "-1:2", "a:b"):
         with pytest.raises(ValueError):
             parse_setting(bad)
+
+
+def test_the_live_rows_smooth_as_config_live_yaml_says(tmp_path: Path) -> None:
+    assert LIVE_SMOOTHING == live_smoothing(REPO / "config/live.yaml")
+    other = tmp_path / "live.yaml"
+    other.write_text("body_generator:\n  ros__parameters:\n    smoothing_min_cutoff_hz: 0.5\n")
+    assert live_smoothing(other) == (0.5, 2.0, 5.0)  # the node's defaults for the rest
+    other.write_text("body_generator:\n  ros__parameters:\n    smoothing_min_cutoff_hz: 0.0\n")
+    assert live_smoothing(other) is None
 
 
 def test_the_least_error_within_the_jitter_limit_is_chosen() -> None:
