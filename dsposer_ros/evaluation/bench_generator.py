@@ -5,7 +5,8 @@
 
 1. Latency of one window (B = 1) at the model's default settings, onnxruntime on --threads
    threads, everything the node runs per window: conditions, the denoiser steps, the VQ-VAE
-   decoder, FK and assembly. p50 / p90 / p99 / mean in ms.
+   decoder, FK and assembly. p50 / p90 / p99 / mean in ms; for the whole window (offline) and for
+   the newest two frames (what a live stream decodes).
 2. The steps-vs-accuracy table (DSPoser Table 10): for each --steps x --samples, the MPJPE (cm)
    (with MPJVE and jitter inside the window) of the generated bodies on the windows of --data
    (imputed hands as the generator was trained on; each window's own bone offsets) and the
@@ -50,16 +51,17 @@ def _imputed(data: dict, sl: slice) -> ImputedHands:
                         data["visible"][sl])  # fmt: skip
 
 
-def latency(gen, data: dict, runs: int, warmup: int) -> dict[str, float]:
+def latency(gen, data: dict, runs: int, warmup: int, newest: int | None = None) -> dict[str, float]:
+    """newest: bodies of that many newest frames only (None: the whole window)."""
     sl = slice(0, 1)
     head, imputed, off = data["head"][sl], _imputed(data, sl), data["offsets"][sl]
     rng = np.random.default_rng(0)
     for _ in range(warmup):
-        gen.generate(head, imputed, off, rng)
+        gen.generate(head, imputed, off, rng, newest=newest)
     times = []
     for _ in range(runs):
         t0 = time.perf_counter()
-        gen.generate(head, imputed, off, rng)
+        gen.generate(head, imputed, off, rng, newest=newest)
         times.append(time.perf_counter() - t0)
     a = 1e3 * np.asarray(times)
     return {
@@ -148,9 +150,12 @@ def main(argv: list[str] | None = None) -> int:
         "load_avg_1min": os.getloadavg()[0],
         "defaults": defaults,
         "default_latency": latency(gen, data, args.runs, args.warmup),
+        # live (a window per frame) the stream needs the newest frame and the one before
+        "default_latency_live": latency(gen, data, args.runs, args.warmup, newest=2),
         "default_accuracy": accuracy(gen, data),
     }
     print(f"defaults {defaults}: {report['default_latency']}, {report['default_accuracy']}")
+    print(f"live (newest 2 frames decoded): {report['default_latency_live']}")
     rows = []
     for samples in args.samples:
         for steps in args.steps:

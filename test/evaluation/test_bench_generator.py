@@ -26,4 +26,5 @@ def test_bench_prints_and_writes_one_json_line(
     assert [(r["steps"], r["samples"]) for r in last["steps_table"]] == [(1, 2), (2, 2)]
     assert [r["guidance"] for r in last["guidance_table"]] == ["dropout", "head_only"]
     assert last["default_latency"]["p50_ms"] > 0 and last["default_accuracy"]["jitter"] > 0
+    assert last["default_latency_live"]["runs"] == last["default_latency"]["runs"]
     assert last["continuity"] is None  # synthetic windows are not consecutive
