@@ -18,9 +18,8 @@ import json
 import time
 from pathlib import Path
 
-import numpy as np
-
 from dsposer_ros.evaluation.body_live import LIVE_ROWS, LIVE_SMOOTHING, live_streams, score_live
+from dsposer_ros.evaluation.body_metrics import mean_ci95
 from dsposer_ros.evaluation.body_rows import PAPER_REGIME, REGIMES, load_truth, subsample
 
 DEFAULT_SETTINGS = (
@@ -48,7 +47,7 @@ def choose(scores: dict[str, dict[str, float]], jitter_limit: float) -> str | No
 
 def sweep(models, w, regime: str, stride: int, seed: int, rows: tuple[str, ...],
           settings: list[str]) -> dict[str, dict[str, dict[str, float]]]:  # fmt: skip
-    """Row -> setting -> mean metrics over w's windows."""
+    """Row -> setting -> metrics (mean over takes of the take's mean over its windows)."""
     t = int(models.generator.window)
     runs, streams = live_streams(models, w, regime, stride, seed, rows)
     out: dict[str, dict[str, dict[str, float]]] = {}
@@ -57,7 +56,8 @@ def sweep(models, w, regime: str, stride: int, seed: int, rows: tuple[str, ...],
         for text in settings:
             m = score_live(w, runs, streams[row], stride, t, parse_setting(text))
             keys = ("mpjpe_cm", "mpjve_cm_s", "jitter", "jitter_gt")
-            out[row][text] = {k: float(np.mean(m[k])) for k in keys}
+            # the mean of take means, as evaluate-body's table (takes weigh the same)
+            out[row][text] = {k: mean_ci95(m[k], w.take)[0] for k in keys}
     return out
 
 
