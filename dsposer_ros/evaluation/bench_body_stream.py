@@ -29,7 +29,7 @@ from dsposer_ros.inference.frame_sync import Frame, SlidingWindow
 from dsposer_ros.inference.imputer import HandTrajectoryImputer
 from dsposer_ros.resources import find_resource
 from dsposer_ros.ros.conversions import hand_observations_to_numpy, pose_to_numpy, stamp_ns
-from dsposer_ros.signals.one_euro import OneEuroFilter
+from dsposer_ros.signals.one_euro import OneEuroFilter, parse_one_euro
 
 
 @dataclass
@@ -121,10 +121,8 @@ def _truth_jumps(inputs: StreamInputs) -> np.ndarray:
 
 def parse_smoothing(text: str) -> OneEuroFilter | None:
     """"off" or "MIN_CUTOFF_HZ:BETA[:DERIVATIVE_CUTOFF_HZ]" -> a fresh filter (None for off)."""
-    if text == "off":
-        return None
-    values = [float(v) for v in text.split(":")]
-    return OneEuroFilter(*values)
+    params = parse_one_euro(text)
+    return None if params is None else OneEuroFilter(*params)
 
 
 def stream_quality(bodies: list, inputs: StreamInputs) -> dict:

@@ -32,7 +32,7 @@ from dsposer_ros.geometry import rot6d_to_matrix
 from dsposer_ros.inference.body_generator import BodyWindowGenerator
 from dsposer_ros.inference.imputer import ImputedHands
 from dsposer_ros.resources import find_resource
-from dsposer_ros.signals.one_euro import OneEuroFilter
+from dsposer_ros.signals.one_euro import NODE_DERIVATIVE_CUTOFF_HZ, OneEuroFilter
 
 LIVE_ROWS: Final = ("dsposer_live", "regression_live")
 
@@ -47,7 +47,8 @@ def live_smoothing(path: Path | None = None) -> tuple[float, float, float] | Non
     if cutoff <= 0:
         return None
     beta = float(params.get("smoothing_beta", 2.0))
-    return (cutoff, beta, float(params.get("smoothing_derivative_cutoff_hz", 5.0)))
+    derivative = params.get("smoothing_derivative_cutoff_hz", NODE_DERIVATIVE_CUTOFF_HZ)
+    return (cutoff, beta, float(derivative))
 
 
 LIVE_SMOOTHING: Final = live_smoothing()

@@ -21,22 +21,12 @@ from pathlib import Path
 from dsposer_ros.evaluation.body_live import LIVE_ROWS, LIVE_SMOOTHING, live_streams, score_live
 from dsposer_ros.evaluation.body_metrics import mean_ci95
 from dsposer_ros.evaluation.body_rows import PAPER_REGIME, REGIMES, load_truth, subsample
+from dsposer_ros.signals.one_euro import parse_one_euro as parse_setting
 
 DEFAULT_SETTINGS = (
     "off", "1:2:5", "0.5:2:5", "2:2:5", "4:2:5", "1:0.5:5", "1:8:5", "0.5:0.5:5", "2:8:5",
     "1:2:1", "1:2:10",
 )  # fmt: skip
-
-
-def parse_setting(text: str) -> tuple[float, float, float] | None:
-    """ "off" or "MIN_CUTOFF_HZ:BETA[:DERIVATIVE_CUTOFF_HZ]" (derivative cutoff 5 Hz if left out,
-    the node's default)."""
-    if text == "off":
-        return None
-    values = [float(v) for v in text.split(":")]
-    if not 2 <= len(values) <= 3 or min(values) < 0:
-        raise ValueError(f"bad smoothing {text!r}: MIN_CUTOFF_HZ:BETA[:DERIVATIVE_CUTOFF_HZ]")
-    return (values[0], values[1], values[2] if len(values) == 3 else 5.0)
 
 
 def choose(scores: dict[str, dict[str, float]], jitter_limit: float) -> str | None:

@@ -55,3 +55,18 @@ class OneEuroFilter:
         self._x = self._x + a * (x - self._x)
         self._stamp_ns = stamp_ns
         return self._x.copy()
+
+
+# The body generator node's default derivative cutoff (smoothing_derivative_cutoff_hz).
+NODE_DERIVATIVE_CUTOFF_HZ = 5.0
+
+
+def parse_one_euro(text: str) -> tuple[float, float, float] | None:
+    """ "off" or "MIN_CUTOFF_HZ:BETA[:DERIVATIVE_CUTOFF_HZ]" (the benchmarks' and the sweep's
+    syntax; the derivative cutoff defaults to the node's) -> the filter's parameters, or None."""
+    if text == "off":
+        return None
+    values = [float(v) for v in text.split(":")]
+    if not 2 <= len(values) <= 3 or min(values) < 0:
+        raise ValueError(f"bad smoothing {text!r}: MIN_CUTOFF_HZ:BETA[:DERIVATIVE_CUTOFF_HZ]")
+    return (values[0], values[1], values[2] if len(values) == 3 else NODE_DERIVATIVE_CUTOFF_HZ)
