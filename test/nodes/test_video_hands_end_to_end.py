@@ -24,6 +24,7 @@ least as well and skip the palm detector on some of the 13 hand-free frames.
 from __future__ import annotations
 
 import os
+import time
 from pathlib import Path
 
 import numpy as np
@@ -110,14 +111,21 @@ def run_graph(
                 "video.guided_topic": "/test/imputed", "video.guided_search_regions": True,
             }, name="hand_detection_guided", remap={"__node": "hand_detection_guided"})  # fmt: skip
             assert probe.wait_for_subscribers(), guided_node.log()
-            imputed.publish(imputed_stand_in(stamps, truth))
-            # sent once: under load a reader counted by the writer may not have matched it back yet
+            stand_in = imputed_stand_in(stamps, truth)
+            imputed.publish(stand_in)
+            # under load a reader counted by the writer may not have matched it back yet
             assert imputed.wait_for_all_acked(Duration(seconds=15)), guided_node.log()
             # the nodes subscribe to the images only once their model is loaded
             player = graph.start("bag_player", {
                 "bag": str(BAG), "rate": RATE, "topics": PLAYED, "wait_for_subscribers_s": 30.0,
             })  # fmt: skip
-            done = probe.spin_until(lambda: player.popen.poll() is not None, 50)
+            # sent again while the bag plays, as an imputer publishes on: a guided node that had
+            # not taken in the first one (a loaded machine) gets it before the hand-free frames
+            deadline = time.monotonic() + 50
+            while player.popen.poll() is None and time.monotonic() < deadline:
+                imputed.publish(stand_in)
+                probe.spin_for(0.5)
+            done = player.popen.poll() is not None
             assert done, player.log()
             assert "starting without subscribers" not in player.log(), node.log()
             # then wait for the nodes to answer what is still queued (no answer for 3 s: done)
