@@ -20,6 +20,8 @@ DELEGATED = {
     "export-imputer": ("dsposer_ros.training.export_imputer", "export a checkpoint to ONNX"),
     "evaluate-imputer": ("dsposer_ros.evaluation.imputation",
                          "evaluate imputation per subset and visibility regime"),
+    "fit-imputer-blend": ("dsposer_ros.evaluation.blend_fit",
+                          "fit the imputer's blend with interpolation on the validation split"),
     "train-head-regressor": ("dsposer_ros.training.head_regressor",
                              "train the head-only hand regressor (an evaluation baseline)"),
     "bench-imputer": ("dsposer_ros.evaluation.bench_imputer", "time the imputer in onnxruntime"),

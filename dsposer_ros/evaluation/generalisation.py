@@ -12,7 +12,8 @@ Each cell: invisible-frame position error (cm) of the model, linear interpolatio
 the head-relative mean and the head-only regressor (a learned model without hand input); the same
 for the invisible frames next to an observation (at most NEAR_FRAMES away) for the model and
 interpolation; the observed-frame error (median, p99, max); +-1 / 2 sigma coverage of the total
-variance on invisible position coordinates (with the variance scale in use).
+variance on invisible position coordinates (with the variance scale in use). Where the model has
+an interpolation blend, `model` is what it publishes and `model_without_blend` the network alone.
 """
 
 from __future__ import annotations
@@ -86,9 +87,11 @@ def run_imputer(
     hands: np.ndarray,
     vis: np.ndarray,
     batch: int = 256,
+    blend: bool = True,
 ) -> ImputedHands:
     parts = [
-        imp.impute_batch(head[i : i + batch], hands[i : i + batch], vis[i : i + batch])
+        imp.impute_batch(head[i : i + batch], hands[i : i + batch], vis[i : i + batch],
+                         blend=blend)
         for i in range(0, head.shape[0], batch)
     ]
     return ImputedHands(
@@ -148,9 +151,14 @@ def evaluate_cell(
     nearest = np.minimum(gap[..., 1], gap[..., 2]) * vis.shape[1]  # frames
     near = inv & (nearest <= NEAR_FRAMES)
     errs = {k: position_error_cm(p, truth) for k, p in preds.items()}
+    near_methods = ["model", "linear_interpolation"]
+    if getattr(imp, "blend", None) is not None:  # what the blend adds (interpolation_blend)
+        raw = run_imputer(imp, w.head, w.hands, vis, blend=False)
+        errs["model_without_blend"] = position_error_cm(raw.mean[..., POS], truth)
+        near_methods.append("model_without_blend")
     obs_err = errs["model"][vis]
     trivial = min(_mean(errs[k][inv]) for k in BASELINES)
-    best = min(_mean(e[inv]) for k, e in errs.items() if k != "model")
+    best = min(_mean(e[inv]) for k, e in errs.items() if not k.startswith("model"))
     model = _mean(errs["model"][inv])
     return {
         "windows": len(w),
@@ -158,7 +166,7 @@ def evaluate_cell(
         "invisible_frames": int(inv.sum()),
         "near_frames": int(near.sum()),
         "invisible_cm": {k: _mean(e[inv]) for k, e in errs.items()},
-        "near_observation_cm": {k: _mean(errs[k][near]) for k in ("model", "linear_interpolation")},
+        "near_observation_cm": {k: _mean(errs[k][near]) for k in near_methods},
         "observed_cm": {
             "median": float(np.median(obs_err)) if obs_err.size else float("nan"),
             "p99": float(np.percentile(obs_err, 99)) if obs_err.size else float("nan"),

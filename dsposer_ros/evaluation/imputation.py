@@ -230,14 +230,17 @@ def _f(x: float, pct: bool = False) -> str:
 
 
 def cells_markdown(cells: list[dict]) -> list[str]:
-    lines = ["| subset | regime | visible | model | linear | hold | head-rel. | head-only | "
-             "model / best | near obs.: model / linear | observed p50 / p99 / max | ±1σ | ±2σ |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    blended = any("model_without_blend" in c["invisible_cm"] for c in cells)
+    extra = " w/o blend |" if blended else ""
+    lines = ["| subset | regime | visible | model |" + extra + " linear | hold | head-rel. | "
+             "head-only | model / best | near obs.: model / linear | observed p50 / p99 / max "
+             "| ±1σ | ±2σ |", "|---|---|---|---|" + "---|" * (10 if blended else 9)]
     for c in cells:
         e, n, o = c["invisible_cm"], c["near_observation_cm"], c["observed_cm"]
+        raw = (f" {_f(e.get('model_without_blend', float('nan')))} |" if blended else "")
         lines.append(
             f"| {c['subset']} | {c['regime']} | {_f(c['visible_share'], True)} | "
-            f"**{_f(e['model'])}** | {_f(e['linear_interpolation'])} | "
+            f"**{_f(e['model'])}** |{raw} {_f(e['linear_interpolation'])} | "
             f"{_f(e['hold_last_value'])} | {_f(e['head_relative_mean'])} | "
             f"{_f(e.get('head_only_regressor', float('nan')))} | "
             f"{_f(c['model_over_best_baseline'])} | {_f(n['model'])} / "
@@ -252,9 +255,10 @@ def to_markdown(m: dict) -> str:
     lines = [f"# Hand imputation ({m['ensemble_size']} members, {m['hand_representation']})", "",
              "Hand position error (cm) on frames the hand was not seen, per subset and "
              "visibility regime. `head-only`: a learned regressor of the hands from the head "
-             "window alone; `model / best`: the model's error over the best baseline's; `near "
-             "obs.`: invisible frames at most 3 frames from an observation; `observed`: error "
-             "of the published mean on observed frames; ±kσ: coverage of the total variance "
+             "window alone; `w/o blend`: the network without the interpolation blend (where "
+             "the model has one); `model / best`: the model's error over the best baseline's; "
+             "`near obs.`: invisible frames at most 3 frames from an observation; `observed`: "
+             "error of the published mean on observed frames; ±kσ: coverage of the total variance "
              "(scaled) on invisible position coordinates.", "", *cells_markdown(m["cells"]), "",
              f"## Whole `{m['split']}` split, 90° cone (the earlier headline)", "",
              f"{m['windows']} windows; hand frames visible: "

@@ -63,7 +63,7 @@ def head_relative_prior(head: np.ndarray, offsets: np.ndarray, forward_axis: int
     return world
 
 
-def _neighbours(visible: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def observation_neighbours(visible: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Index of the last observation at or before t and the first at or after t, along axis -2
     of visible (..., T, 2); -1 where there is none."""
     t = visible.shape[-2]
@@ -78,7 +78,7 @@ def interpolate_observations(
 ) -> np.ndarray:
     """Linear interpolation between observations, held at the ends; fallback where a hand has
     no observation in the window. hands, fallback (..., T, 2, D); visible (..., T, 2)."""
-    prev, nxt = _neighbours(visible)
+    prev, nxt = observation_neighbours(visible)
     before = np.where(prev >= 0, prev, nxt)
     after = np.where(nxt >= 0, nxt, prev)
     anchored = before >= 0
@@ -94,7 +94,7 @@ def interpolate_observations(
 
 def hold_observations(hands: np.ndarray, visible: np.ndarray, fallback: np.ndarray) -> np.ndarray:
     """Hold the last observation (the first one before any); fallback where a hand has none."""
-    prev, nxt = _neighbours(visible)
+    prev, nxt = observation_neighbours(visible)
     src = np.where(prev >= 0, prev, nxt)
     held = np.take_along_axis(hands, np.maximum(src, 0)[..., None], axis=-3)
     return np.where((src >= 0)[..., None], held, fallback)
@@ -104,7 +104,7 @@ def gap_features(visible: np.ndarray) -> np.ndarray:
     """[visible, frames since the previous observation / T, frames to the next / T] (..., T, 2, 3);
     the distances are 1 where there is no observation on that side."""
     t = visible.shape[-2]
-    prev, nxt = _neighbours(visible)
+    prev, nxt = observation_neighbours(visible)
     idx = np.arange(t)[:, None]
     d_prev = np.where(prev >= 0, idx - prev, t) / t
     d_next = np.where(nxt >= 0, nxt - idx, t) / t
@@ -132,9 +132,12 @@ def prior_inputs(
     norm: Normalisation,
     frame: CanonicalFrame,
     forward_axis: int = 0,
+    prior: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The residual imputer's extra inputs: prior (..., T, 2, D) normalised in the canonical
-    frame (as the hands) and gap features (..., T, 2, 3), both float32."""
-    prior = hand_prior(head, hands, visible, offsets, forward_axis)
+    frame (as the hands) and gap features (..., T, 2, 3), both float32. prior: hand_prior's
+    world-frame result, where the caller has computed it already."""
+    if prior is None:
+        prior = hand_prior(head, hands, visible, offsets, forward_axis)
     prior_n = (canonicalise_hands(prior, frame) - norm.hand_mean) / norm.hand_std
     return prior_n.astype(np.float32), gap_features(visible).astype(np.float32)

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from dsposer_ros.errors import ModelError
-from dsposer_ros.inference.hand_prior import GAP_FEATURES, prior_inputs
+from dsposer_ros.inference.hand_prior import GAP_FEATURES, hand_prior, prior_inputs
 from dsposer_ros.inference.hand_window import (
     HAND_DIMENSION_NAMES,
     HEAD_DIM,
@@ -32,6 +32,7 @@ from dsposer_ros.inference.hand_window import (
     prepare_model_inputs,
     restore_outputs,
 )
+from dsposer_ros.inference.interpolation_blend import InterpolationBlend
 from dsposer_ros.inference.providers import create_session
 
 ONNX_NAME = "hand_imputer.onnx"
@@ -93,6 +94,15 @@ class HandTrajectoryImputer:
             if self.prior_offsets.shape != (2, self.hand_dimensions):
                 raise ModelError(f"{onnx_path.parent}: prior_offsets must be (2, "
                                  f"{self.hand_dimensions}), got {self.prior_offsets.shape}")
+        self.blend = None  # format 2 only: see inference.interpolation_blend
+        if meta.get("interpolation_blend") is not None:
+            if self.prior_offsets is None:
+                raise ModelError(f"{onnx_path.parent}: interpolation_blend needs format "
+                                 f"{FORMAT_RESIDUAL} (a residual model with prior_offsets)")
+            try:
+                self.blend = InterpolationBlend.from_dict(meta["interpolation_blend"])
+            except (KeyError, TypeError, ValueError) as err:
+                raise ModelError(f"{onnx_path.parent}: bad interpolation_blend ({err})") from err
         if hand_dim(self.hand_representation) != self.hand_dimensions:
             raise ModelError(f"{onnx_path.parent}: {self.hand_representation} needs "
                              f"{hand_dim(self.hand_representation)} dims, metadata says "
@@ -178,14 +188,17 @@ class HandTrajectoryImputer:
         if t == 0 or t > self.window:
             raise InputError(f"window must have 1..{self.window} frames, got {t}")
 
-    def model_feed(self, head: np.ndarray, hands: np.ndarray, visible: np.ndarray
+    def model_feed(self, head: np.ndarray, hands: np.ndarray, visible: np.ndarray,
+                   prior: np.ndarray | None = None
                    ) -> tuple[dict[str, np.ndarray], CanonicalFrame]:
-        """World-frame windows (B, T_w, ...) -> the graph's inputs and the canonical frame."""
+        """World-frame windows (B, T_w, ...) -> the graph's inputs and the canonical frame
+        (prior: the world-frame hand prior where the caller has it already)."""
         head_n, hands_n, frame = prepare_model_inputs(head, hands, visible, self.norm, self.canon)
         feed = {"head": head_n, "hands": hands_n, "visible": visible}
         if self.prior_offsets is not None:
             feed["prior"], feed["gap"] = prior_inputs(head, hands, visible, self.prior_offsets,
-                                                      self.norm, frame, self.canon.forward_axis)
+                                                      self.norm, frame, self.canon.forward_axis,
+                                                      prior=prior)
         return feed, frame
 
     def _run(self, feed: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
@@ -193,9 +206,10 @@ class HandTrajectoryImputer:
         return mean.astype(np.float64), var.astype(np.float64)
 
     def impute_batch(self, head: np.ndarray | None, hands: np.ndarray, visible: np.ndarray,
-                     head_pose: np.ndarray | None = None) -> ImputedHands:
+                     head_pose: np.ndarray | None = None, blend: bool = True) -> ImputedHands:
         """Batched impute: head (B, T, 18) [or head_pose (B, T, 7)], hands (B, T, 2, D),
-        visible (B, T, 2) -> ImputedHands with (B, T, ...) arrays."""
+        visible (B, T, 2) -> ImputedHands with (B, T, ...) arrays. blend=False publishes the
+        network's mean without the interpolation blend (for evaluation)."""
         head = self._head_features(head, head_pose, batched=True)
         hands = np.asarray(hands, np.float64)
         visible = np.asarray(visible)
@@ -209,9 +223,14 @@ class HandTrajectoryImputer:
             vis_in = np.stack([p[2] for p in padded])
         else:
             vis_in = visible
-        feed, frame = self.model_feed(head, hands, vis_in)
+        prior = None
+        if blend and self.blend is not None:
+            prior = hand_prior(head, hands, vis_in, self.prior_offsets, self.canon.forward_axis)
+        feed, frame = self.model_feed(head, hands, vis_in, prior)
         member_mean, member_var = self._run(feed)
         mean, ale, epi = restore_outputs(member_mean, member_var, self.norm, frame)
+        if prior is not None:  # on the raw variances, so the scale below leaves the mean alone
+            mean = self.blend.apply(mean, prior, vis_in, ale + epi)
         # one calibration factor (fitted on validation data, see evaluation.imputation) scales
         # both variance types, hence also their sum
         ale, epi = ale * self.variance_scale, epi * self.variance_scale

@@ -1,0 +1,112 @@
+"""Fit the imputer's interpolation blend on the validation split (inference.interpolation_blend).
+
+    python -m dsposer_ros.evaluation.blend_fit --model models/hand_imputer --write
+
+On the validation windows under every visibility regime of the evaluation (seed 1, as for the
+variance scale) it runs the network without the blend, tabulates interpolation's squared error
+per coordinate by gap geometry, then scores a grid of strengths k by the invisible-frame position
+error pooled over the regimes' frames (the variance scale pools them the same way). The best k
+is kept only if it beats the network alone; otherwise the model gets no blend. --write stores
+`interpolation_blend` (table, k) and `interpolation_blend_fit` (grid, source) in the model's
+JSON. Never fitted on a test subset.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from dsposer_ros.evaluation.generalisation import REGIMES, regime_visibility, run_imputer
+from dsposer_ros.evaluation.imputation import load_subset
+from dsposer_ros.evaluation.metrics import position_error_cm
+from dsposer_ros.inference.hand_prior import hand_prior
+from dsposer_ros.inference.imputer import JSON_NAME, HandTrajectoryImputer
+from dsposer_ros.inference.interpolation_blend import (
+    InterpolationBlend,
+    fit_interpolation_variance,
+    gap_geometry,
+)
+
+POS = slice(0, 3)
+GRID = tuple(float(2 ** (i / 2)) for i in range(-2, 15))  # 0.5 .. 128
+
+
+def fit_blend(imp: HandTrajectoryImputer, val, regimes: tuple[str, ...] = REGIMES,
+              grid: tuple[float, ...] = GRID) -> tuple[InterpolationBlend | None, dict]:
+    """The blend fitted on val (an evaluation.generalisation.EvalWindows) and a report."""
+    if imp.prior_offsets is None:
+        raise ValueError("the interpolation blend needs a residual (format 2) model")
+    cases = []
+    for r in regimes:
+        vis = regime_visibility(r, val, seed=1)
+        out = run_imputer(imp, val.head, val.hands, vis, blend=False)
+        prior = hand_prior(val.head, val.hands, vis, imp.prior_offsets, imp.canon.forward_axis)
+        cases.append((r, vis, out, prior))
+    nearest, span, sq = [], [], []
+    for _, vis, _, prior in cases:
+        d, s, anchored = gap_geometry(vis)
+        m = anchored & ~vis
+        nearest.append(d[m])
+        span.append(s[m])
+        sq.append(((prior[..., POS] - val.hands[..., POS]) ** 2).mean(-1)[m])
+    table = fit_interpolation_variance(np.concatenate(nearest), np.concatenate(span),
+                                       np.concatenate(sq))
+
+    def pooled(k: float | None) -> tuple[float, dict[str, float]]:
+        total, count, per = 0.0, 0, {}
+        for r, vis, out, prior in cases:
+            mean = out.mean if k is None else InterpolationBlend(table, k).apply(
+                out.mean, prior, vis, out.total)
+            e = position_error_cm(mean[..., POS], val.hands[..., POS])[~vis]
+            total, count, per[r] = total + float(e.sum()), count + e.size, float(e.mean())
+        return total / max(count, 1), per
+
+    base, base_per = pooled(None)
+    scores = [(k, *pooled(k)) for k in grid]
+    best_k, best, best_per = min(scores, key=lambda s: s[1])
+    report = {
+        "source": f"validation split, regimes {', '.join(regimes)} (seed 1), invisible-frame "
+                  "position error pooled over frames",
+        "without_blend_cm": base, "without_blend_by_regime_cm": base_per,
+        "grid": [{"strength": k, "pooled_cm": e, "by_regime_cm": p} for k, e, p in scores],
+        "chosen_strength": best_k if best < base else None,
+        "chosen_cm": best if best < base else base,
+        "chosen_by_regime_cm": best_per if best < base else base_per,
+    }
+    return (InterpolationBlend(table, best_k) if best < base else None), report
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description="Fit the imputer's interpolation blend on val.")
+    p.add_argument("--model", type=Path, default=Path("models/hand_imputer"))
+    p.add_argument("--regimes", nargs="+", default=list(REGIMES), choices=REGIMES)
+    p.add_argument("--data", choices=["bandai", "synthetic"], default="bandai")
+    p.add_argument("--synthetic-n", type=int, default=256)
+    p.add_argument("--stride", type=int, default=20)
+    p.add_argument("--cache-dir", type=Path, default=None)
+    p.add_argument("--max-windows", type=int, default=0)
+    p.add_argument("--write", action="store_true", help="store the blend in the model's JSON")
+    args = p.parse_args(argv)
+    imp = HandTrajectoryImputer.from_directory(args.model)
+    blend, report = fit_blend(imp, load_subset("val", imp, args), tuple(args.regimes))
+    for g in report["grid"]:
+        print(f"k {g['strength']:7.2f}: {g['pooled_cm']:.3f} cm  " + "  ".join(
+            f"{r} {e:.2f}" for r, e in g["by_regime_cm"].items()))
+    print(f"without blend: {report['without_blend_cm']:.3f} cm; chosen k: "
+          f"{report['chosen_strength']} ({report['chosen_cm']:.3f} cm)")
+    if args.write:
+        jp = args.model / JSON_NAME
+        meta = json.loads(jp.read_text())
+        meta["interpolation_blend"] = None if blend is None else blend.to_dict()
+        meta["interpolation_blend_fit"] = report
+        jp.write_text(json.dumps(meta, indent=1) + "\n")
+        print(f"wrote interpolation_blend into {jp}")
+    print(json.dumps({k: report[k] for k in ("without_blend_cm", "chosen_strength",
+                                             "chosen_cm")}))
+
+
+if __name__ == "__main__":
+    main()
