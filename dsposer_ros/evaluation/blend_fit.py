@@ -4,9 +4,10 @@
 
 On the validation windows under every visibility regime of the evaluation (seed 1, as for the
 variance scale) it runs the network without the blend, tabulates interpolation's squared error
-per coordinate by gap geometry, then scores a grid of strengths k by the invisible-frame position
-error pooled over the regimes' frames (the variance scale pools them the same way). The best k
-is kept only if it beats the network alone; otherwise the model gets no blend. --write stores
+per coordinate by gap geometry and the hand's speed at the gap's edges, then scores a grid of
+strengths k by the invisible-frame position error pooled over the regimes' frames (the variance
+scale pools them the same way). The best k is kept only if it beats the network alone;
+otherwise the model gets no blend. --write stores
 `interpolation_blend` (table, k) and `interpolation_blend_fit` (grid, source) in the model's
 JSON. Never fitted on a test subset.
 """
@@ -25,8 +26,10 @@ from dsposer_ros.evaluation.metrics import position_error_cm
 from dsposer_ros.inference.hand_prior import hand_prior
 from dsposer_ros.inference.imputer import JSON_NAME, HandTrajectoryImputer
 from dsposer_ros.inference.interpolation_blend import (
+    SPEED_EDGES_M,
     InterpolationBlend,
-    fit_interpolation_variance,
+    edge_speed_bucket,
+    fit_speed_tables,
     gap_geometry,
 )
 
@@ -35,7 +38,8 @@ GRID = tuple(float(2 ** (i / 2)) for i in range(-2, 15))  # 0.5 .. 128
 
 
 def fit_blend(imp: HandTrajectoryImputer, val, regimes: tuple[str, ...] = REGIMES,
-              grid: tuple[float, ...] = GRID) -> tuple[InterpolationBlend | None, dict]:
+              grid: tuple[float, ...] = GRID, speed_edges: tuple[float, ...] = SPEED_EDGES_M
+              ) -> tuple[InterpolationBlend | None, dict]:
     """The blend fitted on val (an evaluation.generalisation.EvalWindows) and a report."""
     if imp.prior_offsets is None:
         raise ValueError("the interpolation blend needs a residual (format 2) model")
@@ -45,21 +49,25 @@ def fit_blend(imp: HandTrajectoryImputer, val, regimes: tuple[str, ...] = REGIME
         out = run_imputer(imp, val.head, val.hands, vis, blend=False)
         prior = hand_prior(val.head, val.hands, vis, imp.prior_offsets, imp.canon.forward_axis)
         cases.append((r, vis, out, prior))
-    nearest, span, sq = [], [], []
+    nearest, span, bucket, sq = [], [], [], []
     for _, vis, _, prior in cases:
         d, s, anchored = gap_geometry(vis)
         m = anchored & ~vis
         nearest.append(d[m])
         span.append(s[m])
+        b = (edge_speed_bucket(val.hands, vis, speed_edges) if speed_edges
+             else np.zeros_like(d))
+        bucket.append(b[m])
         sq.append(((prior[..., POS] - val.hands[..., POS]) ** 2).mean(-1)[m])
-    table = fit_interpolation_variance(np.concatenate(nearest), np.concatenate(span),
-                                       np.concatenate(sq))
+    n_buckets = len(speed_edges) + 2 if speed_edges else 1
+    table = fit_speed_tables(np.concatenate(nearest), np.concatenate(span),
+                             np.concatenate(bucket), np.concatenate(sq), n_buckets)
 
     def pooled(k: float | None) -> tuple[float, dict[str, float]]:
         total, count, per = 0.0, 0, {}
         for r, vis, out, prior in cases:
-            mean = out.mean if k is None else InterpolationBlend(table, k).apply(
-                out.mean, prior, vis, out.total)
+            mean = out.mean if k is None else InterpolationBlend(table, k, speed_edges).apply(
+                out.mean, prior, vis, out.total, val.hands)
             e = position_error_cm(mean[..., POS], val.hands[..., POS])[~vis]
             total, count, per[r] = total + float(e.sum()), count + e.size, float(e.mean())
         return total / max(count, 1), per
@@ -70,13 +78,14 @@ def fit_blend(imp: HandTrajectoryImputer, val, regimes: tuple[str, ...] = REGIME
     report = {
         "source": f"validation split, regimes {', '.join(regimes)} (seed 1), invisible-frame "
                   "position error pooled over frames",
+        "speed_edges_m": list(speed_edges),
         "without_blend_cm": base, "without_blend_by_regime_cm": base_per,
         "grid": [{"strength": k, "pooled_cm": e, "by_regime_cm": p} for k, e, p in scores],
         "chosen_strength": best_k if best < base else None,
         "chosen_cm": best if best < base else base,
         "chosen_by_regime_cm": best_per if best < base else base_per,
     }
-    return (InterpolationBlend(table, best_k) if best < base else None), report
+    return (InterpolationBlend(table, best_k, speed_edges) if best < base else None), report
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -88,10 +97,13 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--stride", type=int, default=20)
     p.add_argument("--cache-dir", type=Path, default=None)
     p.add_argument("--max-windows", type=int, default=0)
+    p.add_argument("--speed-edges", type=float, nargs="*", default=list(SPEED_EDGES_M),
+                   help="hand speed bucket edges, m per frame (none: gap geometry only)")
     p.add_argument("--write", action="store_true", help="store the blend in the model's JSON")
     args = p.parse_args(argv)
     imp = HandTrajectoryImputer.from_directory(args.model)
-    blend, report = fit_blend(imp, load_subset("val", imp, args), tuple(args.regimes))
+    blend, report = fit_blend(imp, load_subset("val", imp, args), tuple(args.regimes),
+                              speed_edges=tuple(args.speed_edges))
     for g in report["grid"]:
         print(f"k {g['strength']:7.2f}: {g['pooled_cm']:.3f} cm  " + "  ".join(
             f"{r} {e:.2f}" for r, e in g["by_regime_cm"].items()))

@@ -230,7 +230,7 @@ class HandTrajectoryImputer:
         member_mean, member_var = self._run(feed)
         mean, ale, epi = restore_outputs(member_mean, member_var, self.norm, frame)
         if prior is not None:  # on the raw variances, so the scale below leaves the mean alone
-            mean = self.blend.apply(mean, prior, vis_in, ale + epi)
+            mean = self.blend.apply(mean, prior, vis_in, ale + epi, hands)
         # one calibration factor (fitted on validation data, see evaluation.imputation) scales
         # both variance types, hence also their sum
         ale, epi = ale * self.variance_scale, epi * self.variance_scale

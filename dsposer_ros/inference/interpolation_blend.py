@@ -3,7 +3,8 @@
 The residual imputer starts from interpolation next to what it saw, but on motions unlike its
 training data its residual can do worse than interpolation alone (unseen content at 70 % visible:
 9.9 vs 6.0 cm). Interpolation's own error is predictable from the gap's geometry (frames to the
-nearest observation, length of the gap) and is measured once on validation windows; the model's
+nearest observation, length of the gap, how fast the hand moved where it was last and next seen)
+and is measured once on validation windows; the model's
 error is what its variance says, and that variance grows where its members disagree, which is
 where the motion is unlike what they were trained on. So on every invisible frame of a hand that
 was seen somewhere in the window the two estimates are combined by their variances:
@@ -28,6 +29,11 @@ from dsposer_ros.inference.hand_prior import observation_neighbours
 MAX_NEAREST = 40  # frames; farther gaps share the last row
 MAX_SPAN = 41  # frames between the two observations; 0 = observed on one side only
 POS = slice(0, 3)
+# Hand speed at the gap's edges (m per model frame, 30 fps: 0.15-1.2 m/s): where visibility
+# follows the motion (a hand leaving the camera's view moves), the gap's geometry alone
+# under-states interpolation's error. Buckets: below each edge, above the last, and unknown
+# (no two consecutive observations at either edge).
+SPEED_EDGES_M = (0.005, 0.01, 0.02, 0.04)
 
 
 def gap_geometry(visible: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -45,44 +51,79 @@ def gap_geometry(visible: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarra
     return nearest, span, (prev >= 0) | (nxt >= 0)
 
 
+def edge_speed_bucket(hands: np.ndarray, visible: np.ndarray,
+                      edges: tuple[float, ...] = SPEED_EDGES_M) -> np.ndarray:
+    """Speed bucket (..., T, 2) of each frame's gap: the faster of the hand's speeds at the
+    observation before and the one after (each from its step to a neighbouring observed frame),
+    bucketed by edges; len(edges) + 1 where neither edge has a speed. hands (..., T, 2, D)
+    (positions first; values of invisible frames ignored), visible (..., T, 2)."""
+    pos = np.where(visible[..., None], hands[..., POS], 0.0)
+    step = np.linalg.norm(np.diff(pos, axis=-3), axis=-1)  # (..., T-1, 2)
+    step = np.where(visible[..., 1:, :] & visible[..., :-1, :], step, -1.0)
+    pad = np.full(visible[..., :1, :].shape, -1.0)
+    at_obs = np.maximum(np.concatenate([pad, step], -2), np.concatenate([step, pad], -2))
+    prev, nxt = observation_neighbours(visible)
+    before = np.where(prev >= 0, np.take_along_axis(at_obs, np.maximum(prev, 0), -2), -1.0)
+    after = np.where(nxt >= 0, np.take_along_axis(at_obs, np.maximum(nxt, 0), -2), -1.0)
+    speed = np.maximum(before, after)
+    return np.where(speed >= 0, np.digitize(speed, edges), len(edges) + 1)
+
+
 @dataclass(frozen=True)
 class InterpolationBlend:
-    """Interpolation's mean squared error per position coordinate (m^2) by (nearest, span), and
-    the strength k (see the module docstring)."""
+    """Interpolation's mean squared error per position coordinate (m^2) by (speed bucket,
+    nearest, span), and the strength k (see the module docstring). Without speed_edges_m the
+    table has one bucket (a 2-D table is read so)."""
 
-    variance_m2: np.ndarray  # (MAX_NEAREST + 1, MAX_SPAN + 1)
+    variance_m2: np.ndarray  # (len(speed_edges_m) + 2 or 1, MAX_NEAREST + 1, MAX_SPAN + 1)
     strength: float
+    speed_edges_m: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         v = np.asarray(self.variance_m2, np.float64)
-        if v.shape != (MAX_NEAREST + 1, MAX_SPAN + 1) or not np.isfinite(v).all() or (v < 0).any():
-            raise ValueError(f"variance_m2 must be finite, >= 0, shape "
-                             f"{(MAX_NEAREST + 1, MAX_SPAN + 1)}; got {v.shape}")
+        v = v[None] if v.ndim == 2 else v
+        edges = tuple(float(e) for e in self.speed_edges_m)
+        want = (len(edges) + 2 if edges else 1, MAX_NEAREST + 1, MAX_SPAN + 1)
+        if v.shape != want or not np.isfinite(v).all() or (v < 0).any():
+            raise ValueError(f"variance_m2 must be finite, >= 0, shape {want}; got {v.shape}")
+        if list(edges) != sorted(edges):
+            raise ValueError(f"speed_edges_m must increase, got {edges}")
         if not (np.isfinite(self.strength) and self.strength > 0):
             raise ValueError(f"strength must be > 0, got {self.strength}")
         object.__setattr__(self, "variance_m2", v)
+        object.__setattr__(self, "speed_edges_m", edges)
 
     @classmethod
     def from_dict(cls, d: dict) -> InterpolationBlend:
-        return cls(np.asarray(d["variance_m2"], np.float64), float(d["strength"]))
+        return cls(np.asarray(d["variance_m2"], np.float64), float(d["strength"]),
+                   tuple(d.get("speed_edges_m", ())))
 
     def to_dict(self) -> dict:
-        return {"variance_m2": self.variance_m2.round(8).tolist(), "strength": self.strength}
+        return {"variance_m2": self.variance_m2.round(8).tolist(), "strength": self.strength,
+                "speed_edges_m": list(self.speed_edges_m)}
 
-    def model_weight(self, visible: np.ndarray, model_var: np.ndarray) -> np.ndarray:
+    def model_weight(self, visible: np.ndarray, model_var: np.ndarray,
+                     hands: np.ndarray | None = None) -> np.ndarray:
         """w (..., T, 2) in [0, 1]; 1 on observed frames and for hands not seen in the window.
-        model_var (..., T, 2, D): raw total variance, positions first."""
+        model_var (..., T, 2, D): raw total variance, positions first; hands (..., T, 2, D): the
+        observations (needed where the table has speed buckets)."""
         nearest, span, anchored = gap_geometry(visible)
-        v_interp = self.strength * self.variance_m2[nearest, span]
+        if self.speed_edges_m:
+            if hands is None:
+                raise ValueError("this blend's table has speed buckets: pass the hands")
+            bucket = edge_speed_bucket(hands, visible, self.speed_edges_m)
+        else:
+            bucket = np.zeros_like(nearest)
+        v_interp = self.strength * self.variance_m2[bucket, nearest, span]
         v_model = np.maximum(model_var[..., POS].mean(-1), 1e-12)
         w = v_interp / (v_interp + v_model)
         return np.where(anchored & ~visible, w, 1.0)
 
     def apply(self, mean: np.ndarray, interpolated: np.ndarray, visible: np.ndarray,
-              model_var: np.ndarray) -> np.ndarray:
+              model_var: np.ndarray, hands: np.ndarray | None = None) -> np.ndarray:
         """The blended mean (..., T, 2, D) from the model's mean, the interpolation (the prior,
-        same layout) and the model's raw total variance."""
-        w = self.model_weight(visible, model_var)[..., None]
+        same layout), the model's raw total variance and the observations."""
+        w = self.model_weight(visible, model_var, hands)[..., None]
         return w * mean + (1.0 - w) * interpolated
 
 
@@ -111,3 +152,17 @@ def fit_interpolation_variance(nearest: np.ndarray, span: np.ndarray, sq_error: 
             earlier = [r for r in filled if r < d]
             table[d] = table[earlier[-1] if earlier else filled[0]]
     return table
+
+
+def fit_speed_tables(nearest: np.ndarray, span: np.ndarray, bucket: np.ndarray,
+                     sq_error: np.ndarray, n_buckets: int, min_count: int = 20,
+                     min_bucket: int = 500) -> np.ndarray:
+    """(n_buckets, ...) tables, one per speed bucket (fit_interpolation_variance on its samples);
+    a bucket with fewer than min_bucket samples takes the table of all samples."""
+    pooled = fit_interpolation_variance(nearest, span, sq_error, min_count)
+    tables = []
+    for b in range(n_buckets):
+        m = bucket == b
+        tables.append(fit_interpolation_variance(nearest[m], span[m], sq_error[m], min_count)
+                      if m.sum() >= min_bucket else pooled)
+    return np.stack(tables)

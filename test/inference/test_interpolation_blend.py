@@ -16,7 +16,9 @@ from dsposer_ros.inference.interpolation_blend import (
     MAX_NEAREST,
     MAX_SPAN,
     InterpolationBlend,
+    edge_speed_bucket,
     fit_interpolation_variance,
+    fit_speed_tables,
     gap_geometry,
 )
 
@@ -63,6 +65,41 @@ def test_fitted_table_known_answers_and_no_holes() -> None:
     np.testing.assert_allclose(t[MAX_NEAREST], t[3])
     with pytest.raises(ValueError, match="no samples"):
         fit_interpolation_variance(nearest[:0], span[:0], sq[:0])
+
+
+def test_edge_speed_bucket_known_answers() -> None:
+    vis = np.zeros((8, 2), bool)
+    vis[[0, 1, 5], 0] = True  # seen at 0-1 (3 cm apart), alone at 5
+    vis[[3], 1] = True  # right hand: one lone sighting, no speed anywhere
+    hands = np.full((8, 2, 3), np.nan)
+    hands[0, 0], hands[1, 0], hands[5, 0] = [0, 0, 0], [0.03, 0, 0], [1.0, 0, 0]
+    hands[3, 1] = [0, 0, 0]
+    b = edge_speed_bucket(hands, vis, (0.01, 0.02, 0.04))
+    # frames 2-4 lie between the moving pair (3 cm/frame: bucket 2) and the lone sighting;
+    # the lone sighting itself and frames 6-7 after it have no speed: unknown (bucket 4)
+    assert b[:, 0].tolist() == [2, 2, 2, 2, 2, 4, 4, 4]
+    assert (b[:, 1] == 4).all()
+    tables = np.stack([np.full(SHAPE, v) for v in (1.0, 2.0, 3.0, 4.0, 5.0)])
+    blend = InterpolationBlend(tables, 1.0, (0.01, 0.02, 0.04))
+    var = np.full((8, 2, 3), 3.0)
+    w = blend.model_weight(vis, var, hands)
+    np.testing.assert_allclose(w[2:5, 0], 0.5)  # bucket 2's variance 3 against the model's 3
+    np.testing.assert_allclose(w[6:, 0], 5 / 8)  # unknown speed: bucket 4
+    with pytest.raises(ValueError, match="pass the hands"):
+        blend.model_weight(vis, var)
+    with pytest.raises(ValueError, match="shape"):
+        InterpolationBlend(tables[:3], 1.0, (0.01, 0.02, 0.04))
+
+
+def test_speed_tables_fall_back_to_all_samples_where_a_bucket_is_thin() -> None:
+    n = 1000
+    nearest, span = np.ones(n, int), np.full(n, 2)
+    bucket = np.r_[np.zeros(900, int), np.ones(100, int)]
+    sq = np.r_[np.full(900, 1.0), np.full(100, 11.0)]
+    t = fit_speed_tables(nearest, span, bucket, sq, n_buckets=3, min_bucket=500)
+    assert t.shape == (3, *SHAPE)
+    assert t[0, 1, 2] == pytest.approx(1.0)
+    assert t[1, 1, 2] == pytest.approx(2.0) and t[2, 1, 2] == pytest.approx(2.0)  # pooled
 
 
 def _with_blend(src: Path, dst: Path, blend: dict | None) -> Path:
