@@ -12,6 +12,8 @@
     max_hand_latency_s: 1.0       # frames wait for the hand stream to pass their stamp; only if no
                                   # hands come for this long (steady time) are they released unseen
     max_gap_s: 0.5                # longer gaps in the head stream reset the window
+    interpolation_blend: true     # blend the network's mean with interpolation by their variances
+                                  # (where the model has a fitted blend); false: the network alone
     threads: 2
     execution_provider: cpu       # cuda / tensorrt need onnxruntime-gpu; a missing one falls back to the CPU
     head_topic: /hmd/pose

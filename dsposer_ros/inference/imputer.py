@@ -239,7 +239,7 @@ class HandTrajectoryImputer:
                             epistemic=epi[:, n_pad:], observed=visible.astype(bool).copy())
 
     def impute(self, head: np.ndarray | None, hands: np.ndarray, visible: np.ndarray,
-               head_pose: np.ndarray | None = None) -> ImputedHands:
+               head_pose: np.ndarray | None = None, blend: bool = True) -> ImputedHands:
         """Impute both hands over one window (world frame in, world frame out).
 
         head: (T, 18) head features [6D rot, 6D rot velocity, position m, velocity m/frame] as
@@ -247,7 +247,8 @@ class HandTrajectoryImputer:
         (m) + quaternion xyzw per frame (what /hmd/pose carries), from which the features are
         built (the first frame then has zero velocity). Give exactly one of the two.
         hands: (T, 2, D) hand vectors in the world frame (values of invisible frames ignored);
-        visible: (T, 2) bool. T <= window. Returns ImputedHands with (T, 2, D) arrays.
+        visible: (T, 2) bool. T <= window. blend: the interpolation blend where the model has one
+        (inference.interpolation_blend). Returns ImputedHands with (T, 2, D) arrays.
         """
         hands, visible = np.asarray(hands), np.asarray(visible)
         if hands.ndim != 3 or visible.ndim != 2:
@@ -255,7 +256,7 @@ class HandTrajectoryImputer:
                              f"{visible.shape} (use impute_batch for batches)")
         head_b = None if head is None else np.asarray(head)[None]
         pose_b = None if head_pose is None else np.asarray(head_pose)[None]
-        out = self.impute_batch(head_b, hands[None], visible[None], pose_b)
+        out = self.impute_batch(head_b, hands[None], visible[None], pose_b, blend)
         return ImputedHands(out.mean[0], out.aleatoric[0], out.epistemic[0], out.observed[0])
 
     @staticmethod

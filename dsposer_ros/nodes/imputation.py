@@ -82,6 +82,12 @@ class ImputationNode(AutostartLifecycleNode):
             "A longer gap in the head stream resets the window.",
             min_value=0.0,
         )
+        self.interpolation_blend = declare(
+            self, "interpolation_blend", True,
+            "Blend the network's mean with interpolation between observations by their variances "
+            "where the model has a fitted blend (inference/interpolation_blend.py); false: the "
+            "network alone.",
+        )  # fmt: skip
         self.threads = declare(self, "threads", 2, "onnxruntime intra-op threads.", min_value=1)
         self.execution_provider = declare(
             self, "execution_provider", "cpu",
@@ -144,9 +150,14 @@ class ImputationNode(AutostartLifecycleNode):
         ]  # fmt: skip
         self.diagnostics.set_value("model", str(path))
         self.diagnostics.set_value("window", length)
+        blend = self.imputer.blend
+        blend_note = ("none in this model" if blend is None else
+                      f"on (strength {blend.strength:.3g})" if self.interpolation_blend else "off")
+        self.diagnostics.set_value("interpolation blend", blend_note)
         self.get_logger().info(
             f"model {path}: {self.imputer.ensemble_size} members, T_w={length}, "
-            f"T_s={self.stride}, {self.imputer.hand_representation}"
+            f"T_s={self.stride}, {self.imputer.hand_representation}, interpolation blend "
+            f"{blend_note}"
         )
         return TransitionCallbackReturn.SUCCESS
 
@@ -209,7 +220,7 @@ class ImputationNode(AutostartLifecycleNode):
         assert self.imputer is not None
         stamps, head, hands, visible = self.sliding.arrays()
         try:
-            result = self.imputer.impute(head, hands, visible)
+            result = self.imputer.impute(head, hands, visible, blend=self.interpolation_blend)
         except DsposerError as err:
             self.diagnostics.drop("inference failed", str(err))
             return
