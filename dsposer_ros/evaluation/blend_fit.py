@@ -7,9 +7,8 @@ variance scale) it runs the network without the blend, tabulates interpolation's
 per coordinate by gap geometry and the hand's speed at the gap's edges, then scores a grid of
 strengths k by the invisible-frame position error pooled over the regimes' frames (the variance
 scale pools them the same way). The best k is kept only if it beats the network alone;
-otherwise the model gets no blend. --write stores
-`interpolation_blend` (table, k) and `interpolation_blend_fit` (grid, source) in the model's
-JSON. Never fitted on a test subset.
+otherwise the model gets no blend. --write stores `interpolation_blend` (tables, speed edges, k)
+and `interpolation_blend_fit` (grid, source) in the model's JSON. Never fitted on a test subset.
 """
 
 from __future__ import annotations
