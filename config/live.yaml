@@ -11,7 +11,7 @@ body_generator:
     # head at once, instead of waiting a period for the next frame's window.
     carry_ahead: 0.75
     # Stride-1 windows answer each frame from a window's newest frame, where independent samples
-    # flicker: jitter 5.4x the ground truth's on the demo bag, 2.1x with this (MPJPE +0.05 to 0.1 cm;
+    # flicker: jitter 5.5x the ground truth's on the demo bag, 2.1x with this (MPJPE +0.07 cm;
     # `python -m dsposer_ros.evaluation.bench_body_stream --stride 1 --smoothing off
     # --smoothing 1:2:5`, per bag in the body generator's model card).
     smoothing_min_cutoff_hz: 1.0
