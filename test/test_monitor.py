@@ -10,8 +10,9 @@ import threading
 import time
 from pathlib import Path
 
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
-from helpers.ros_probe import Probe, stamped
+from helpers.ros_probe import Probe, diagnostics_of, stamped, values
 
 from dsposer_ros.monitor import MonitorState
 from dsposer_ros.resources import find_resource
@@ -82,12 +83,24 @@ def test_monitor_against_a_replayed_bag(tmp_path: Path, rclpy_context: object) -
     up_out = collect(up)
     probe = Probe(rclpy_context)
     bad_head = probe.publisher(PoseStamped, "/hmd/pose")
+    diags = probe.collect(DiagnosticArray, "/diagnostics", wait=False)
+
+    def counted(node: str, reason: str) -> bool:
+        return any(reason in values(s) for s in diagnostics_of(diags, node))
+
     try:
-        # hand_detection, imputation and the monitor: each must count the drops.
-        assert probe.spin_until(lambda: bad_head.get_subscription_count() >= 3, 30), up_out
-        probe.spin_for(0.3)
-        for k in range(3):  # head poses in the wrong frame: a drop reason for the report
-            bad_head.publish(stamped(PoseStamped(), BAG_T0 + k, frame_id="map"))
+        # Head poses in the wrong frame: a drop reason for the report. The nodes read
+        # /hmd/pose best effort, so a pose sent before a reader has matched is lost:
+        # resend (a few, well under the bag's 30 Hz) until each node's /diagnostics counts one.
+        sent = 0
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and not (
+            counted("/hand_detection", "dropped: head pose in the wrong frame")
+            and counted("/imputation", "dropped: wrong frame_id")
+        ):
+            bad_head.publish(stamped(PoseStamped(), BAG_T0 + sent, frame_id="map"))
+            sent += 1
+            probe.spin_for(1.0)
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline and "[up] bag_player finished" not in "".join(up_out):
             probe.spin_for(0.2)
