@@ -7,6 +7,7 @@
     publish_clock: true
     wait_for_subscribers_s: 0.0
     wait_for_topics: []           # topics to wait for subscribers on; empty: every played topic
+    wait_settle_s: 0.5            # then until no subscriber has joined for this long
     start_delay_s: 0.0
     queue_depth: 1000
     flow:                         # flow control: never run further ahead of the graph than this

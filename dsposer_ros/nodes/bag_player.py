@@ -54,6 +54,13 @@ class BagPlayer(Node):
             "a subscriber, and every flow.progress_topics topic a publisher.",
             min_value=0.0,
         )
+        self.wait_settle_s = declare(
+            self, "wait_settle_s", 0.5,
+            "Then wait until no subscriber has joined for this long: the graph's other "
+            "processes are discovered one by one, and a best-effort reader found late loses "
+            "the first messages.",
+            min_value=0.0,
+        )  # fmt: skip
         self.wait_for_topics = declare(
             self, "wait_for_topics", [],
             "Played topics to wait for subscribers on; empty: every played topic.",
@@ -151,8 +158,14 @@ class BagPlayer(Node):
             if not self.wait_for_topics or t in self.wait_for_topics
         }
         deadline = time.monotonic() + self.wait_for_subscribers_s
+        counts: tuple[int, ...] = ()
+        steady_since = time.monotonic()
         while time.monotonic() < deadline and not self._stop.is_set():
-            if all(p.get_subscription_count() > 0 for p in waited.values()):
+            now_counts = tuple(p.get_subscription_count() for p in waited.values())
+            if now_counts != counts:
+                counts, steady_since = now_counts, time.monotonic()
+            steady = time.monotonic() - steady_since >= self.wait_settle_s
+            if steady and all(n > 0 for n in counts):
                 return
             time.sleep(0.05)
         lonely = [t for t, p in waited.items() if p.get_subscription_count() == 0]

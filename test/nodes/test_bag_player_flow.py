@@ -7,12 +7,14 @@ from dsposer_msgs.msg import HandObservations
 from geometry_msgs.msg import PoseStamped
 from helpers.ros_probe import RELIABLE, Probe, stamped
 from helpers.sample_bags import PERIOD_NS, write_sample_bag
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from dsposer_ros.launching import ProcessGraph
 from dsposer_ros.ros.conversions import stamp_ns
 
 FRAMES = 200
 LEAD_S = 0.5
+BEST_EFFORT = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
 
 
 def test_player_keeps_its_lead_and_plays_on_when_the_graph_dies(tmp_path, rclpy_context) -> None:
@@ -48,3 +50,31 @@ def test_player_keeps_its_lead_and_plays_on_when_the_graph_dies(tmp_path, rclpy_
     log = player.log()
     assert "stopped answering" in log and "Traceback" not in log
     probe.close()
+
+
+def test_a_subscriber_that_joins_a_moment_late_still_gets_the_first_messages(
+    tmp_path, rclpy_context
+) -> None:
+    """The graph's processes are discovered one at a time: the player waits until no subscriber
+    has joined for `wait_settle_s` before it plays, so a best-effort reader found second (it
+    would drop anything sent before it matched) misses nothing."""
+    frames = 45  # 1.5 s at 1x: best effort, so no faster than a reader keeps up
+    bag = write_sample_bag(tmp_path / "bag", frames=frames)
+    probe = Probe(rclpy_context)
+    first: list[PoseStamped] = []
+    late: list[PoseStamped] = []
+    probe.node.create_subscription(PoseStamped, "/hmd/pose", first.append, BEST_EFFORT)
+    with ProcessGraph(tmp_path / "logs") as graph:
+        player = graph.start("bag_player", {
+            "bag": str(bag), "rate": 1.0, "topics": ["/hmd/pose"], "wait_for_subscribers_s": 20.0,
+            "wait_settle_s": 2.0,
+        })  # fmt: skip
+        assert probe.spin_until(lambda: probe.node.count_publishers("/hmd/pose") > 0, 30)
+        probe.spin_for(0.2)
+        probe.node.create_subscription(
+            PoseStamped, "/hmd/pose", late.append, BEST_EFFORT
+        )
+        assert probe.spin_until(lambda: player.popen.poll() is not None, 30), player.log()
+        probe.spin_for(0.3)
+    probe.close()
+    assert len(first) == frames and len(late) == frames, (len(first), len(late))
