@@ -38,10 +38,13 @@ HEADSET = textwrap.dedent(
     hands = node.create_publisher(HandObservations, "/hands/observations", qos)
     deadline = time.monotonic() + 40
     # head poses go to both hosts: the imputation here and the body generator there
+    # and the windows' way to host B (the generator and the server listen) is known here too
     while time.monotonic() < deadline and not (
-        heads.get_subscription_count() >= 2 and hands.get_subscription_count()):
+        heads.get_subscription_count() >= 2 and hands.get_subscription_count()
+        and node.count_subscribers("/hands/imputed") >= 2
+        and node.count_publishers("/body/pose") >= 1):
         rclpy.spin_once(node, timeout_sec=0.1)
-    time.sleep(2.0)  # the windows' way to host B matches as well (volatile: none may be lost)
+    time.sleep(2.0)  # and matched by the imputation node as well (volatile: none may be lost)
     for i in range(80):
         stamp = to_stamp(1_700_000_000_000_000_000 + i * 33_333_333)
         h = PoseStamped(); h.header.stamp = stamp; h.header.frame_id = "world"

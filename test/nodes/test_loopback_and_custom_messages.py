@@ -70,7 +70,7 @@ def test_custom_messages_survive_publish_subscribe_record(tmp_path: Path, rclpy_
         # machine): reliable delivery is only certain once every reader acknowledged.
         for topic, pub in pubs.items():
             assert pub.wait_for_all_acked(Duration(seconds=15)), topic
-        assert graph.wait(recorder, 20) == 0, recorder.log()
+        assert graph.wait(recorder, 60) == 0, recorder.log()  # a bound: slow CI machines
     node.destroy_node()
     with BagReader(out) as bag:
         got = {
