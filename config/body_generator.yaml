@@ -28,6 +28,8 @@
     history_s: 5.0                # head poses kept for windows still to come
     max_head_wait_s: 1.0          # a window waits for its head poses; dropped after 1 s of silence
     max_pending_windows: 8
+    window_queue_depth: 50        # windows queued while one is generated; live.yaml: 1 (only the
+                                  # newest waits: a busy moment costs a window, not latency)
     publish_tf: true              # world -> body_<id> -> pelvis_<id> -> ... on /tf
     head_topic: /hmd/pose
     imputed_topic: /hands/imputed

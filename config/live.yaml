@@ -5,11 +5,22 @@
 imputation:
   ros__parameters:
     stride: 1
+    # After a gap (a take start) publish from the first frame on: with 10 (offline) the first
+    # head poses of every take wait up to 0.3 s for their body. The cost: the first 20 frames
+    # are answered from short windows, MPJPE 6.4 / 6.4 / 5.9 cm in frames 0-4 / 5-9 / 10-19
+    # against 5.9 / 5.6 / 5.3 with 10 (later frames alike; walking starts worst, 9.1 against
+    # 6.0); `python -m dsposer_ros.evaluation.take_start`, docs/benchmarks/take_start.json.
+    min_frames: 1
 body_generator:
   ros__parameters:
     # Head poses between two model frames (60 / 90 Hz heads) get the newest body carried with the
     # head at once, instead of waiting a period for the next frame's window.
     carry_ahead: 0.75
+    # Windows that come while one is generated give way to the newest (counted on /diagnostics
+    # as "superseded by a newer window"): live windows overlap, so it answers their frames, and
+    # a busy moment costs a window instead of queueing latency (60 Hz on 2 cores, same machine
+    # and hour, 3 runs each: after each take's first 0.5 s p99 80-159 ms with 1, 251-384 with 50).
+    window_queue_depth: 1
     # Stride-1 windows answer each frame from a window's newest frame, where independent samples
     # flicker: jitter 5.5x the ground truth's on the demo bag, 2.1x with this (MPJPE +0.07 cm;
     # `python -m dsposer_ros.evaluation.bench_body_stream --stride 1 --smoothing off

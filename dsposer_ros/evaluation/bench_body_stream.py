@@ -16,6 +16,7 @@ import argparse
 import json
 import time
 from collections import Counter
+from collections.abc import Collection
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -44,10 +45,14 @@ class StreamInputs:
 
 def stream_inputs(
     bag: Path, frames: int | None = None, head_rate_hz: int = 30, stride: int = 20,
-    imputer_dir: Path | None = None,
+    imputer_dir: Path | None = None, min_frames: int = 10, max_gap_s: float = 0.5,
+    restarts: Collection[int] = (),
 ) -> StreamInputs:  # fmt: skip
     """A bag's head poses and the imputed windows for them (head_rate_hz 60: a pose halfway
-    between each two frames, the windows on the bag's frames)."""
+    between each two frames, the windows on the bag's frames). As the imputation node, a gap
+    longer than `max_gap_s` between takes starts the window afresh, and a window is due once
+    `min_frames` frames exist (config/imputation.yaml). At the bag frames in `restarts` the
+    window starts afresh too, the head stream going on (as if the imputer had just started)."""
     imputer = HandTrajectoryImputer.from_directory(
         imputer_dir or find_resource("models/hand_imputer"), threads=1
     )
@@ -64,12 +69,15 @@ def stream_inputs(
                     [pose_to_numpy(p)[0] for p in msg.poses]
                 )
     poses, hands = poses[:frames], hands[:frames]
-    sliding = SlidingWindow(imputer.window, stride, d, 10)
+    sliding = SlidingWindow(imputer.window, stride, d, min(min_frames, imputer.window))
     out = StreamInputs([], {}, truth, imputer.hand_representation, imputer.dimension_names,
                        imputer.ensemble_size)  # fmt: skip
     for i, (pose, (visible, vectors)) in enumerate(zip(poses, hands, strict=True)):
         quat = pose.quat_xyzw / np.linalg.norm(pose.quat_xyzw)
-        if head_rate_hz == 60 and i > 0:
+        gap = i > 0 and pose.stamp_ns - poses[i - 1].stamp_ns > max_gap_s * 1e9
+        if gap or i in restarts:
+            sliding.reset()
+        if head_rate_hz == 60 and i > 0 and not gap:
             prev = poses[i - 1]
             q = prev.quat_xyzw + (quat if np.dot(prev.quat_xyzw, quat) >= 0 else -quat)
             out.heads.append(

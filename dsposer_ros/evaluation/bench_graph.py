@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sys
 import threading
 import time
 from pathlib import Path
@@ -122,6 +123,16 @@ def _model_frame_stamps(bag: Path, played: set[int], tolerance_ns: int = 1_000_0
         near = [own[j] for j in (i - 1, i) if 0 <= j < len(own)]
         if near and min(abs(int(x) - s) for x in near) <= tolerance_ns:
             out.add(s)
+    return out
+
+
+def _since_take_start(stamps: list[int], gap_ns: int = 500_000_000) -> dict[int, float]:
+    """Stamp -> seconds since the start of its take (the stream's start or a gap > gap_ns)."""
+    out, start = {}, 0
+    for i, s in enumerate(stamps):
+        if i == 0 or s - stamps[i - 1] > gap_ns:
+            start = s
+        out[s] = (s - start) / 1e9
     return out
 
 
@@ -230,10 +241,22 @@ def _percentiles_ms(values: list[float]) -> dict[str, float]:
     }
 
 
-def bench_rate(bag: Path, head_hz: float, out_dir: Path, mode: str = "simulated_fov"
-               ) -> dict[str, Any]:  # fmt: skip
+def serve_one_process(options_json: str) -> int:
+    """The graph but the player in this process (`dsposer up --one-process`'s executor)."""
+    from dsposer_ros.graph import GraphOptions, plan
+    from dsposer_ros.ros.one_process import run_nodes
+
+    o = json.loads(options_json)
+    nodes = plan(GraphOptions(bag=o["bag"], rate=1.0, mode=o["mode"], params_file=o["live"],
+                              overrides=o["overrides"]))  # fmt: skip
+    return run_nodes([n for n in nodes if n.name != "bag_player"], Path(o["log_dir"]))
+
+
+def bench_rate(bag: Path, head_hz: float, out_dir: Path, mode: str = "simulated_fov",
+               one_process: bool = False) -> dict[str, Any]:  # fmt: skip
     """One replay; mode "video": the bag's camera through hand detection (image to body), the
-    bag played as it is (its own head rate; head_hz is then only the label)."""
+    bag played as it is (its own head rate; head_hz is then only the label). one_process: the
+    nodes but the player in one process on a multi-threaded executor."""
     from dsposer_ros.dds import apply_dds_environment
     from dsposer_ros.demo import video_params_from_bag
     from dsposer_ros.graph import GraphOptions, plan
@@ -252,6 +275,7 @@ def bench_rate(bag: Path, head_hz: float, out_dir: Path, mode: str = "simulated_
         head_stamps = set(resample_bag(bag, played, head_hz))
     model_frames = _model_frame_stamps(bag, head_stamps)
     warming = _warm_up_stamps(sorted(head_stamps))
+    since = _since_take_start(sorted(head_stamps))
     live = find_resource("config/live.yaml")
     nodes = plan(GraphOptions(bag=str(played), rate=1.0, mode=mode, params_file=str(live),
                               overrides=overrides))  # fmt: skip
@@ -260,7 +284,14 @@ def bench_rate(bag: Path, head_hz: float, out_dir: Path, mode: str = "simulated_
     load_before = os.getloadavg()
     try:
         graph_nodes = [n for n in nodes if n.name != "bag_player"]
-        procs = {n.name: graph.start_command(n.name, node_command(n)) for n in graph_nodes}
+        if one_process:
+            options = json.dumps({"bag": str(played), "mode": mode, "live": str(live),
+                                  "overrides": overrides, "log_dir": str(graph.log_dir)})
+            code = ("import sys; from dsposer_ros.evaluation.bench_graph import "
+                    f"serve_one_process as s; sys.exit(s({options!r}))")  # fmt: skip
+            procs = {"graph": graph.start_command("graph", [sys.executable, "-c", code])}
+        else:
+            procs = {n.name: graph.start_command(n.name, node_command(n)) for n in graph_nodes}
         # the player last, once this process hears the body generator (what is published
         # before both ends have matched is lost, and would read as bodies never made)
         if not wait_until(lambda: watch.node.count_publishers("/body/pose") > 0, 60):
@@ -288,6 +319,7 @@ def bench_rate(bag: Path, head_hz: float, out_dir: Path, mode: str = "simulated_
     }
     return {
         "mode": mode,
+        "one_process": one_process,
         "head_hz": head_hz,
         "bag": str(bag),
         "head_poses_played": len(head_stamps),
@@ -299,10 +331,17 @@ def bench_rate(bag: Path, head_hz: float, out_dir: Path, mode: str = "simulated_
         "latency_ms": _percentiles_ms(watch.latency_s),
         # head poses on the model's 30 fps frames (they wait for their hands and their window)
         # and the poses between them (answered from the newest window, carried with the head)
-        # after the first half second of each take: the imputer's first window waits for
-        # min_frames frames (10, 0.33 s) after a gap, so every take start is a latency spike
+        # after the first half second of each take: where the imputer's first window waits
+        # for min_frames frames after a gap (10 offline, 0.33 s; 1 in live.yaml), every take
+        # start is a latency spike
         "latency_ms_steady": _percentiles_ms(
             [v for k, v in watch.latency_by_stamp.items() if k not in warming]),
+        # where in a take the latency is (its first frames: the imputer starts afresh)
+        "latency_ms_by_seconds_into_take": {
+            f"{lo:g}-{hi:g}": _percentiles_ms(
+                [v for k, v in watch.latency_by_stamp.items() if lo <= since[k] < hi])
+            for lo, hi in ((0, 0.1), (0.1, 0.25), (0.25, 0.5), (0.5, 1.0), (1.0, 1e9))
+        },
         "latency_ms_model_frames": _percentiles_ms(
             [v for k, v in watch.latency_by_stamp.items() if k in model_frames]),
         "latency_ms_between_frames": _percentiles_ms(
@@ -311,6 +350,12 @@ def bench_rate(bag: Path, head_hz: float, out_dir: Path, mode: str = "simulated_
         "cpu_cores_graph": round(sum(cpu.values()), 3),
         "replay_wall_s": round(wall, 2),
         "drops": {k: v for k, v in drops.items() if v},
+        # each node's own figures at the end (its /diagnostics: the last seconds of the replay),
+        # to see which stage the latency accrues in
+        "node_latency_ms": {
+            name: {k: v for k, v in values.items() if "latency" in k}
+            for name, values in watch.status.items()
+        },
         "cpu_count": os.cpu_count(),
         "load_avg_before": [round(x, 2) for x in load_before],
         "load_avg_after": [round(x, 2) for x in os.getloadavg()],
@@ -325,6 +370,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--mode", choices=["simulated_fov", "video"], default="simulated_fov",
                    help=f"video: image to body on the bag's camera (default bag {VIDEO_BAG}, "
                    "played at its own head rate)")
+    p.add_argument("--one-process", action="store_true",
+                   help="the nodes in one process (dsposer up --one-process), the player apart")
     args = p.parse_args(argv)
     if args.mode == "video":
         bag = args.bag or find_resource(VIDEO_BAG)
@@ -332,7 +379,7 @@ def main(argv: list[str] | None = None) -> int:
     else:
         bag = args.bag or find_resource(DEFAULT_BAG)
     args.out.mkdir(parents=True, exist_ok=True)
-    runs = [bench_rate(bag, hz, args.out, args.mode) for hz in args.head_hz]
+    runs = [bench_rate(bag, hz, args.out, args.mode, args.one_process) for hz in args.head_hz]
     for r in runs:
         lat = r["latency_ms"]
         print(
@@ -346,7 +393,8 @@ def main(argv: list[str] | None = None) -> int:
             f"{r['load_avg_before'][0]:.1f}"
         )
     report = {"benchmark": "bench_graph", "runs": runs}
-    path = args.out / ("bench_graph_video.json" if args.mode == "video" else "bench_graph.json")
+    name = "bench_graph_video" if args.mode == "video" else "bench_graph"
+    path = args.out / (name + ("_one_process" if args.one_process else "") + ".json")
     path.write_text(json.dumps(report, indent=1) + "\n")
     print(f"wrote {path}")
     print(json.dumps(report))

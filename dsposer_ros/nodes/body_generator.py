@@ -151,6 +151,13 @@ class BodyGeneratorNode(AutostartLifecycleNode):
             self, "max_pending_windows", 8, "Windows waiting for head poses at most (a burst).",
             min_value=1,
         )  # fmt: skip
+        self.window_queue_depth = declare(
+            self, "window_queue_depth", 50,
+            "Imputed windows queued while one is generated; 1 (live.yaml): only the newest "
+            "waits, so a busy moment costs a window, not latency (live windows overlap: the "
+            "newest answers the frames of those it replaced).",
+            min_value=1,
+        )  # fmt: skip
         self.publish_tf = declare(self, "publish_tf", True, "Publish the body's frames on /tf.")
         self.head_topic = declare(self, "head_topic", "/hmd/pose", "Head pose input.")
         self.imputed_topic = declare(self, "imputed_topic", "/hands/imputed", "Imputed hands in.")
@@ -215,8 +222,10 @@ class BodyGeneratorNode(AutostartLifecycleNode):
                 self.diagnostics, sensor=True,
             ),
             subscribe_input(
-                self, ImputedHandTrajectory, self.imputed_topic, self._on_window, chain_qos(),
-                self.diagnostics,
+                self, ImputedHandTrajectory, self.imputed_topic, self._on_window,
+                chain_qos(self.window_queue_depth), self.diagnostics,
+                lost_reason="superseded by a newer window" if self.window_queue_depth == 1
+                else None,
             ),
         ]  # fmt: skip
         self._expiry = steady_timer(self, 0.25, self.diagnostics.guard(self._expire))
@@ -290,8 +299,11 @@ class BodyGeneratorNode(AutostartLifecycleNode):
         self.body_pub.publish(msg)
         self.diagnostics.published(self.output_topic, body.stamp_ns)
         self.diagnostics.count("bodies published")
-        self.marker_pub.publish(body_markers(header, self.body_id, body.joints_m))
-        if self.tf_pub is not None:
+        # Markers and transforms only for someone listening: building them costs as much as
+        # the body itself, on cores the models share.
+        if self.marker_pub.get_subscription_count():
+            self.marker_pub.publish(body_markers(header, self.body_id, body.joints_m))
+        if self.tf_pub is not None and self.tf_pub.get_subscription_count():
             self.tf_pub.publish(
                 body_transforms(header, self.body_id, body.joints_m, body.rotations)
             )

@@ -238,9 +238,10 @@ class ImputationNode(AutostartLifecycleNode):
         self.trajectory_pub.publish(msg)
         # The newest frame's stamp is the head pose the window answers.
         self.diagnostics.published(self.output_topic, int(stamps[-1]))
-        self.marker_pub.publish(
-            imputed_hand_markers(msg.header, result.mean, result.total, result.observed)
-        )
+        if self.marker_pub.get_subscription_count():  # built only for someone listening
+            self.marker_pub.publish(
+                imputed_hand_markers(msg.header, result.mean, result.total, result.observed)
+            )
         self.diagnostics.count("windows published")
         self.diagnostics.set_value(
             "mean total sigma of imputed positions (cm)",

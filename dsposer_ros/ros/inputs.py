@@ -84,8 +84,10 @@ class InputSubscription:
         diagnostics: DiagnosticsReporter,
         *,
         sensor: bool,
+        lost_reason: str | None = None,
     ) -> None:
         self.node, self.msg_type, self.topic = node, msg_type, topic
+        self.lost_reason = lost_reason or f"lost before the node ({topic})"
         self.diagnostics = diagnostics
         self.gaps = SequenceGaps()
         self._callback = diagnostics.guard(callback)
@@ -104,7 +106,7 @@ class InputSubscription:
         self.diagnostics.received(self.topic, msg)
         lost = self.gaps.lost(info.get("publication_sequence_number"))
         if lost:
-            self.diagnostics.drop(f"lost before the node ({self.topic})", n=lost)
+            self.diagnostics.drop(self.lost_reason, n=lost)
         self._callback(msg)
 
     def _on_incompatible(self, event: Any) -> None:
@@ -133,6 +135,9 @@ def subscribe_input(
     diagnostics: DiagnosticsReporter,
     *,
     sensor: bool = False,
+    lost_reason: str | None = None,
 ) -> InputSubscription:
-    """Subscribe `callback` to `topic` (see the module docstring); keep the returned object."""
-    return InputSubscription(node, msg_type, topic, callback, qos, diagnostics, sensor=sensor)
+    """Subscribe `callback` to `topic` (see the module docstring); keep the returned object.
+    `lost_reason`: the drop reason for lost messages where a short queue loses them on purpose."""
+    return InputSubscription(node, msg_type, topic, callback, qos, diagnostics, sensor=sensor,
+                             lost_reason=lost_reason)  # fmt: skip

@@ -22,8 +22,9 @@ class BodyInputs:
     ground_truth: dict[int, np.ndarray]  # stamp -> (22, 3) joints
 
 
-def body_inputs(bag: Path, frames: int | None = None, head_rate_hz: int = 30) -> BodyInputs:
-    inputs = stream_inputs(bag, frames, head_rate_hz)
+def body_inputs(bag: Path, frames: int | None = None, head_rate_hz: int = 30,
+                stride: int = 20) -> BodyInputs:  # fmt: skip
+    inputs = stream_inputs(bag, frames, head_rate_hz, stride)
     heads = []
     for pose in inputs.heads:
         msg = PoseStamped(pose=numpy_to_pose(pose.position, pose.quat_xyzw))

@@ -144,6 +144,43 @@ def test_60_hz_head_input_and_a_bad_window(tmp_path, rclpy_context, body_model) 
     assert "Traceback" not in node.log()
 
 
+def test_a_burst_of_live_windows_with_a_queue_of_one(tmp_path, rclpy_context, body_model) -> None:
+    """window_queue_depth 1 (live.yaml): windows that arrive while one is generated give way to
+    the newest, counted on /diagnostics; live windows overlap, so every head pose from the first
+    window's first frame to the last one's newest still gets its body."""
+    inputs = body_inputs(find_resource("bags/bandai_test_walk"), frames=90, stride=1)
+    burst = [inputs.windows[i] for i in range(60, 90)]  # 30 windows, each 40 frames long
+    probe = Probe(rclpy_context)
+    heads = probe.publisher(PoseStamped, "/hmd/pose")
+    windows = probe.publisher(ImputedHandTrajectory, "/hands/imputed")
+    bodies = probe.collect(BodyPose, "/body/pose")
+    diags = probe.collect(DiagnosticArray, "/diagnostics", wait=False)
+    with ProcessGraph(tmp_path / "logs") as graph:
+        node = start(graph, body_model, window_queue_depth=1)
+        assert probe.wait_for_subscribers(), node.log()
+        for head in inputs.heads:
+            heads.publish(head)
+            probe.spin_for(0.002)
+        probe.spin_for(0.5)  # every head pose is in before the burst
+        for window in burst:
+            windows.publish(window)
+        expected = [s for s in (stamp_ns(h.header.stamp) for h in inputs.heads)
+                    if stamp_ns(burst[0].stamps[0]) <= s <= stamp_ns(burst[-1].stamps[-1])]
+        assert probe.spin_until(lambda: len(bodies) >= len(expected), 30), (len(bodies),
+                                                                             node.log())
+        assert probe.spin_until(
+            lambda: any("dropped: superseded by a newer window" in values(s)
+                        for s in diagnostics_of(diags, NODE)), 5,
+        ), node.log()  # fmt: skip
+        assert node.popen.poll() is None
+    assert [stamp_ns(b.header.stamp) for b in bodies] == expected
+    superseded = max(int(values(s)["dropped: superseded by a newer window"])
+                     for s in diagnostics_of(diags, NODE)
+                     if "dropped: superseded by a newer window" in values(s))  # fmt: skip
+    generated = max(int(values(s).get("windows generated", 0)) for s in diagnostics_of(diags, NODE))
+    assert superseded > 0 and superseded + generated == len(burst), (superseded, generated)
+
+
 def test_missing_model_reports_and_keeps_serving(tmp_path, rclpy_context) -> None:
     probe = Probe(rclpy_context)
     diags = probe.collect(DiagnosticArray, "/diagnostics")
