@@ -97,15 +97,18 @@ def stream_inputs(
     return out  # fmt: skip
 
 
-def run_stream(stream: BodyStream, inputs: StreamInputs, drops: Counter | None = None
-               ) -> tuple[list, list[float]]:  # fmt: skip
+def run_stream(stream: BodyStream, inputs: StreamInputs, drops: Counter | None = None,
+               supersede: float = 0.0) -> tuple[list, list[float]]:  # fmt: skip
     """The stream's bodies and generation times; its drops counted by reason into `drops` (a
     window that fails is dropped and later head poses wait for another: figures that look
-    better with drops are not figures of the setting)."""
+    better with drops are not figures of the setting). `supersede`: this share of the windows
+    (at random, seeded) never reaches the stream, as when a newer one replaces it in a queue of
+    one (the live node's window_queue_depth)."""
     bodies, seconds = [], []
+    skip = np.random.default_rng(1).random(len(inputs.heads)) < supersede
     for i, pose in enumerate(inputs.heads):
         for events in [stream.add_head(pose)] + (
-            [stream.add_window(inputs.windows[i])] if i in inputs.windows else []
+            [stream.add_window(inputs.windows[i])] if i in inputs.windows and not skip[i] else []
         ):
             bodies += events.bodies
             seconds += events.generation_s
@@ -146,8 +149,8 @@ def stream_quality(bodies: list, inputs: StreamInputs) -> dict:
 
 
 def bench(model: Path, bags: list[Path], blends: list[int], stride: int, head_rate_hz: int,
-          threads: int, smoothings: list[str] = ("off",), revisions: list[int] = (0,)
-          ) -> dict:  # fmt: skip
+          threads: int, smoothings: list[str] = ("off",), revisions: list[int] = (0,),
+          supersedes: list[float] = (0.0,)) -> dict:  # fmt: skip
     generator = load_body_generator(model, threads=threads)
     carry_ahead = 0.75 if stride == 1 else 0.5  # as config/live.yaml and the offline default
     offsets = default_offsets(generator.meta)
@@ -158,8 +161,9 @@ def bench(model: Path, bags: list[Path], blends: list[int], stride: int, head_ra
         "ground_truth_jump_cm": _stats(np.concatenate([_truth_jumps(i) for i in inputs]), 100),
         "blend": {},
     }  # fmt: skip
-    configs = [(b, sm, r) for r in revisions for b in blends for sm in smoothings]
-    for blend, smoothing, revise in configs:
+    configs = [(b, sm, r, x) for r in revisions for b in blends for sm in smoothings
+               for x in supersedes]  # fmt: skip
+    for blend, smoothing, revise, supersede in configs:
         if hasattr(generator, "revise_frames"):
             generator.revise_frames = revise
         border, inside, seconds, errors, answered, heads = [], [], [], [], 0, 0
@@ -168,7 +172,7 @@ def bench(model: Path, bags: list[Path], blends: list[int], stride: int, head_ra
             stream = BodyStream(generator, offsets, blend_frames=blend,
                                 rng=np.random.default_rng(0), carry_ahead=carry_ahead,
                                 smoothing=parse_smoothing(smoothing))  # fmt: skip
-            bodies, secs = run_stream(stream, inp, drops)
+            bodies, secs = run_stream(stream, inp, drops, supersede)
             quality.append(stream_quality(bodies, inp))
             border += stream.border_jumps_m
             inside += stream.inside_jumps_m
@@ -179,6 +183,7 @@ def bench(model: Path, bags: list[Path], blends: list[int], stride: int, head_ra
                        for b in bodies if b.stamp_ns in inp.ground_truth]  # fmt: skip
         key = str(blend) if smoothing == "off" else f"{blend} smoothing {smoothing}"
         key += f" revise {revise}" if len(revisions) > 1 or revise else ""
+        key += f" supersede {supersede:g}" if len(supersedes) > 1 or supersede else ""
         result["blend"][key] = {
             "border_jump_cm": _stats(border, 100), "inside_jump_cm": _stats(inside, 100),
             "generate_ms": _stats(seconds, 1000), "mpjpe_cm": 100 * float(np.mean(errors)),
@@ -201,13 +206,15 @@ def main(argv: list[str] | None = None) -> int:
                    help="diffusion revise_frames (repeatable; default 0)")
     p.add_argument("--smoothing", action="append", default=None,
                    help='"off" or MIN_CUTOFF_HZ:BETA of the output One Euro filter (repeatable)')
+    p.add_argument("--supersede", type=float, action="append", default=None,
+                   help="share of windows replaced by the next before the stream (repeatable)")
     p.add_argument("--out", type=Path, default=None, help="also write the JSON here")
     a = p.parse_args(argv)
     model = a.model or find_resource("models/body_generator")
     bags = a.bag or [find_resource("bags/bandai_test_walk"), find_resource("bags/bandai_test_wave")]
     started = time.monotonic()
     result = bench(model, bags, a.blend or [0, 5], a.stride, a.head_rate, a.threads,
-                   a.smoothing or ["off"], a.revise or [0])
+                   a.smoothing or ["off"], a.revise or [0], a.supersede or [0.0])
     result["wall_s"] = round(time.monotonic() - started, 1)
     print(f"{'blend':>5} {'border jump cm p50/p95/max':>28} {'inside jump cm p50/p95/max':>28} "
           f"{'generate ms p50/p95':>20} {'MPJPE cm':>9}  jitter / truth per bag")  # fmt: skip

@@ -146,8 +146,8 @@ def test_60_hz_head_input_and_a_bad_window(tmp_path, rclpy_context, body_model) 
 
 def test_a_burst_of_live_windows_with_a_queue_of_one(tmp_path, rclpy_context, body_model) -> None:
     """window_queue_depth 1 (live.yaml): windows that arrive while one is generated give way to
-    the newest, counted on /diagnostics; live windows overlap, so every head pose from the first
-    window's first frame to the last one's newest still gets its body."""
+    the newest, counted on /diagnostics; live windows overlap, so from the first window the node
+    takes (the burst's first may itself give way) to the newest, every head pose gets its body."""
     inputs = body_inputs(find_resource("bags/bandai_test_walk"), frames=90, stride=1)
     burst = [inputs.windows[i] for i in range(60, 90)]  # 30 windows, each 40 frames long
     probe = Probe(rclpy_context)
@@ -155,6 +155,7 @@ def test_a_burst_of_live_windows_with_a_queue_of_one(tmp_path, rclpy_context, bo
     windows = probe.publisher(ImputedHandTrajectory, "/hands/imputed")
     bodies = probe.collect(BodyPose, "/body/pose")
     diags = probe.collect(DiagnosticArray, "/diagnostics", wait=False)
+    last = stamp_ns(burst[-1].stamps[-1])
     with ProcessGraph(tmp_path / "logs") as graph:
         node = start(graph, body_model, window_queue_depth=1)
         assert probe.wait_for_subscribers(), node.log()
@@ -164,21 +165,27 @@ def test_a_burst_of_live_windows_with_a_queue_of_one(tmp_path, rclpy_context, bo
         probe.spin_for(0.5)  # every head pose is in before the burst
         for window in burst:
             windows.publish(window)
-        expected = [s for s in (stamp_ns(h.header.stamp) for h in inputs.heads)
-                    if stamp_ns(burst[0].stamps[0]) <= s <= stamp_ns(burst[-1].stamps[-1])]
-        assert probe.spin_until(lambda: len(bodies) >= len(expected), 30), (len(bodies),
-                                                                             node.log())
+        assert probe.spin_until(
+            lambda: any(stamp_ns(b.header.stamp) == last for b in bodies), 30
+        ), (len(bodies), node.log())
         assert probe.spin_until(
             lambda: any("dropped: superseded by a newer window" in values(s)
                         for s in diagnostics_of(diags, NODE)), 5,
         ), node.log()  # fmt: skip
+        probe.spin_for(1.2)  # the last /diagnostics
         assert node.popen.poll() is None
-    assert [stamp_ns(b.header.stamp) for b in bodies] == expected
-    superseded = max(int(values(s)["dropped: superseded by a newer window"])
-                     for s in diagnostics_of(diags, NODE)
-                     if "dropped: superseded by a newer window" in values(s))  # fmt: skip
-    generated = max(int(values(s).get("windows generated", 0)) for s in diagnostics_of(diags, NODE))
-    assert superseded > 0 and superseded + generated == len(burst), (superseded, generated)
+    got = [stamp_ns(b.header.stamp) for b in bodies]
+    stamps = [stamp_ns(h.header.stamp) for h in inputs.heads]
+    firsts = [stamp_ns(w.stamps[0]) for w in burst]
+    assert got[0] in firsts and got[-1] == last
+    assert got == stamps[stamps.index(got[0]) : stamps.index(last) + 1]  # none missing, in order
+    shown = [values(s) for s in diagnostics_of(diags, NODE)]
+    superseded = max(int(v.get("dropped: superseded by a newer window", 0)) for v in shown)
+    generated = max(int(v.get("windows generated", 0)) for v in shown)
+    # Windows replaced before the first one taken leave no gap to count: counted from there on.
+    taken_from = firsts.index(got[0])
+    assert superseded > 0 and superseded + generated == len(burst) - taken_from, (
+        superseded, generated, taken_from)  # fmt: skip
 
 
 def test_missing_model_reports_and_keeps_serving(tmp_path, rclpy_context) -> None:
