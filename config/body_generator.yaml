@@ -20,6 +20,8 @@
                                   # are answered from it (the nearest frame); live.yaml: 0.75
     revise_frames: 0              # diffusion: shared frames keep their codes (revising the
                                   # newest ones measured worse: model card)
+    chain_context: true           # each window given the previous one's codes; false: afresh
+                                  # (stride 1: better on 2 of 3 bundled bags; README)
     blend_frames: 5               # fade a new window's disagreement at its border over 5 frames
     smoothing_min_cutoff_hz: 0.0  # One Euro smoothing of the joints relative to the head: off
                                   # here (exact offline scoring); live.yaml: 1.0 (less flicker)

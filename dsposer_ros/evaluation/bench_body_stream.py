@@ -150,7 +150,8 @@ def stream_quality(bodies: list, inputs: StreamInputs) -> dict:
 
 def bench(model: Path, bags: list[Path], blends: list[int], stride: int, head_rate_hz: int,
           threads: int, smoothings: list[str] = ("off",), revisions: list[int] = (0,),
-          supersedes: list[float] = (0.0,)) -> dict:  # fmt: skip
+          supersedes: list[float] = (0.0,), chain_context: bool = True,
+          seeds: int = 1) -> dict:  # fmt: skip
     generator = load_body_generator(model, threads=threads)
     carry_ahead = 0.75 if stride == 1 else 0.5  # as config/live.yaml and the offline default
     offsets = default_offsets(generator.meta)
@@ -159,7 +160,7 @@ def bench(model: Path, bags: list[Path], blends: list[int], stride: int, head_ra
         "model": str(model), "kind": generator.kind, "stride": stride,
         "head_rate_hz": head_rate_hz, "bags": [b.name for b in bags],
         "ground_truth_jump_cm": _stats(np.concatenate([_truth_jumps(i) for i in inputs]), 100),
-        "blend": {},
+        "chain_context": chain_context, "seeds": seeds, "blend": {},
     }  # fmt: skip
     configs = [(b, sm, r, x) for r in revisions for b in blends for sm in smoothings
                for x in supersedes]  # fmt: skip
@@ -169,18 +170,25 @@ def bench(model: Path, bags: list[Path], blends: list[int], stride: int, head_ra
         border, inside, seconds, errors, answered, heads = [], [], [], [], 0, 0
         quality, drops = [], Counter()
         for inp in inputs:
-            stream = BodyStream(generator, offsets, blend_frames=blend,
-                                rng=np.random.default_rng(0), carry_ahead=carry_ahead,
-                                smoothing=parse_smoothing(smoothing))  # fmt: skip
-            bodies, secs = run_stream(stream, inp, drops, supersede)
-            quality.append(stream_quality(bodies, inp))
-            border += stream.border_jumps_m
-            inside += stream.inside_jumps_m
-            seconds += secs
-            answered += len(bodies)
-            heads += len(inp.heads)
-            errors += [np.linalg.norm(b.joints_m - inp.ground_truth[b.stamp_ns], axis=-1).mean()
-                       for b in bodies if b.stamp_ns in inp.ground_truth]  # fmt: skip
+            per_seed = []
+            for seed in range(seeds):  # the generator samples: its draws move the figures
+                stream = BodyStream(generator, offsets, blend_frames=blend,
+                                    rng=np.random.default_rng(seed), carry_ahead=carry_ahead,
+                                    smoothing=parse_smoothing(smoothing),
+                                    chain_context=chain_context)  # fmt: skip
+                bodies, secs = run_stream(stream, inp, drops, supersede)
+                per_seed.append(stream_quality(bodies, inp))
+                border += stream.border_jumps_m
+                inside += stream.inside_jumps_m
+                seconds += secs
+                answered += len(bodies)  # bodies, head poses: summed over the draws
+                heads += len(inp.heads)
+                errors += [
+                    np.linalg.norm(b.joints_m - inp.ground_truth[b.stamp_ns], axis=-1).mean()
+                    for b in bodies if b.stamp_ns in inp.ground_truth
+                ]  # fmt: skip
+            quality.append({k: float(np.mean([q[k] for q in per_seed])) for k in per_seed[0]}
+                           | {"mpjpe_cm_per_seed": [round(q["mpjpe_cm"], 3) for q in per_seed]})
         key = str(blend) if smoothing == "off" else f"{blend} smoothing {smoothing}"
         key += f" revise {revise}" if len(revisions) > 1 or revise else ""
         key += f" supersede {supersede:g}" if len(supersedes) > 1 or supersede else ""
@@ -208,13 +216,17 @@ def main(argv: list[str] | None = None) -> int:
                    help='"off" or MIN_CUTOFF_HZ:BETA of the output One Euro filter (repeatable)')
     p.add_argument("--supersede", type=float, action="append", default=None,
                    help="share of windows replaced by the next before the stream (repeatable)")
+    p.add_argument("--no-context", action="store_true",
+                   help="generate every window afresh (BodyStream.chain_context False)")
+    p.add_argument("--seeds", type=int, default=1, help="generator draws per bag (mean)")
     p.add_argument("--out", type=Path, default=None, help="also write the JSON here")
     a = p.parse_args(argv)
     model = a.model or find_resource("models/body_generator")
     bags = a.bag or [find_resource("bags/bandai_test_walk"), find_resource("bags/bandai_test_wave")]
     started = time.monotonic()
     result = bench(model, bags, a.blend or [0, 5], a.stride, a.head_rate, a.threads,
-                   a.smoothing or ["off"], a.revise or [0], a.supersede or [0.0])
+                   a.smoothing or ["off"], a.revise or [0], a.supersede or [0.0],
+                   not a.no_context, a.seeds)
     result["wall_s"] = round(time.monotonic() - started, 1)
     print(f"{'blend':>5} {'border jump cm p50/p95/max':>28} {'inside jump cm p50/p95/max':>28} "
           f"{'generate ms p50/p95':>20} {'MPJPE cm':>9}  jitter / truth per bag")  # fmt: skip

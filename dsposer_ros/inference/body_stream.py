@@ -117,6 +117,10 @@ class BodyStream:
     # A window reaching back before the oldest head pose held (a restart) is generated from its
     # newest frames that have head poses, if at least this many (the imputer's min_frames).
     min_frames: int = 10
+    # Generate each window given the previous one's codes (the paper's overlap; default). False:
+    # every window afresh (bench_body_stream --no-context: at stride 1 better on two of three
+    # bundled bags, worse on one; under evaluation, issue 10).
+    chain_context: bool = True
     _heads: list[HeadPose] = field(default_factory=list, init=False)  # stamp order
     _stamps: list[int] = field(default_factory=list, init=False)
     _pending: deque[_Pending] = field(default_factory=deque, init=False)
@@ -226,7 +230,7 @@ class BodyStream:
             positions, quats, *((prev.position, prev.quat_xyzw) if prev else (None, None))
         )
         context, shift = None, 0
-        if self._last is not None:
+        if self._last is not None and self.chain_context:
             index = np.flatnonzero(stamps == self._last.stamps_ns[-1])
             if index.size:
                 context, shift = self._last.context, len(stamps) - 1 - int(index[0])

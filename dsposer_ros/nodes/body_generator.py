@@ -117,6 +117,12 @@ class BodyGeneratorNode(AutostartLifecycleNode):
             "the body generator's model card).",
             min_value=0, max_value=39,
         )  # fmt: skip
+        self.chain_context = declare(
+            self, "chain_context", True,
+            "Generate each window given the codes of the previous one (the frames they share "
+            "keep theirs); false: every window afresh (measured better at stride 1 on two of "
+            "three bundled bags: README, live latency).",
+        )  # fmt: skip
         self.blend_frames = declare(
             self, "blend_frames", 5,
             "Fade the disagreement of a new window with the body already published at its border "
@@ -205,6 +211,7 @@ class BodyGeneratorNode(AutostartLifecycleNode):
             generator, offsets, self.frame_rate_hz, self.blend_frames, self.history_s,
             self.max_pending_windows, self.max_head_wait_s, np.random.default_rng(self.seed),
             carry_ahead=self.carry_ahead, smoothing=self._smoothing(),
+            chain_context=self.chain_context,
         )  # fmt: skip
         self._generation = LatencyWindow(STATS_WINDOW_S)
         self.body_pub = self.create_lifecycle_publisher(BodyPose, self.output_topic, chain_qos())

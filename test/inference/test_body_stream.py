@@ -277,3 +277,23 @@ def test_decoding_only_the_newest_frames_publishes_the_same_bodies() -> None:
             assert np.array_equal(a[2], b[2]) and np.array_equal(a[3], b[3])
         newest = [n for n in asked[BodyStream] if n is not None]
         assert max(newest) == (2 if stride == 1 else 21)  # the border frame and what is new
+
+
+def test_without_chained_context_every_window_is_generated_afresh() -> None:
+    """chain_context False: no window gets the previous one's codes; every head pose still gets
+    its body, from the same frames."""
+    heads = [head(i) for i in range(120)]
+    frames = [h.stamp_ns for h in heads]
+    out = {}
+    for chained in (True, False):
+        gen = StandInGenerator()
+        stream = BodyStream(gen, OFFSETS_M, carry_ahead=0.75, chain_context=chained)
+        bodies = run_offline(stream, heads, frames, stride=1)
+        out[chained] = [(b.stamp_ns, b.frame_ns) for b in bodies]
+        shifts = [shift for _, shift, _ in gen.calls[1:]]
+        contexts = [context for context, _, _ in gen.calls[1:]]
+        if chained:
+            assert set(shifts) == {1} and all(c is not None for c in contexts)
+        else:
+            assert set(shifts) == {0} and all(c is None for c in contexts)
+    assert out[True] == out[False] and len(out[True]) == 120
