@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from dsposer_ros.errors import ModelError
-from dsposer_ros.evaluation.body_live import LIVE_ROWS, live_metrics
+from dsposer_ros.evaluation.body_live import ALL_LIVE_ROWS, LIVE_ROWS, live_metrics
 from dsposer_ros.evaluation.body_rows import (
     ABLATIONS,
     PAPER_REGIME,
@@ -91,7 +91,7 @@ def evaluate(models: Models, args: Any) -> dict:
             rows.append(r)
         except ModelError as err:  # e.g. the embedding on a model never trained with it
             skipped[r] = " ".join(str(err).split())
-    live = tuple(r for r in LIVE_ROWS if r in args.live)
+    live = tuple(r for r in ALL_LIVE_ROWS if r in args.live)
     window = int(models.generator.window)
     test = subsample(load_truth(args.split, window, args.stride, args.cache_dir), args.max_windows)
     fixed: dict[str, dict[str, np.ndarray]] = {}
@@ -190,7 +190,7 @@ def build_parser():
         "--live",
         nargs="*",
         default=list(LIVE_ROWS),
-        choices=LIVE_ROWS,
+        choices=ALL_LIVE_ROWS,
         help="live rows (stride 1, newest frame, smoothed as config/live.yaml); none: --live",
     )
     p.add_argument("--regimes", nargs="+", default=list(REGIMES), choices=REGIMES)

@@ -12,7 +12,9 @@ batch per step), and the stream is cut back into the evaluation's windows and sc
 other row. The first window of a sequence answers all its frames at once (as the node does after
 a start). Random-span regimes draw their spans over the whole sequence, not per window.
 
-Rows: dsposer_live (the main generator at its defaults), regression_live (the regressor).
+Rows: dsposer_live (the main generator at its defaults), regression_live (the regressor); on
+request dsposer_live_afresh (every window generated without the previous one's codes: the body
+generator's `chain_context: false`).
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ from dsposer_ros.resources import find_resource
 from dsposer_ros.signals.one_euro import NODE_DERIVATIVE_CUTOFF_HZ, OneEuroFilter
 
 LIVE_ROWS: Final = ("dsposer_live", "regression_live")
+ALL_LIVE_ROWS: Final = (*LIVE_ROWS, "dsposer_live_afresh")
 
 
 def live_smoothing(path: Path | None = None) -> tuple[float, float, float] | None:
@@ -117,11 +120,13 @@ def _lockstep(n_windows: list[int]) -> Iterator[tuple[int, int]]:
 
 
 def generate_live(
-    generator: BodyWindowGenerator, seqs: list[LiveSequence], t: int, rng: np.random.Generator
+    generator: BodyWindowGenerator, seqs: list[LiveSequence], t: int, rng: np.random.Generator,
+    chain: bool = True,
 ) -> list[tuple[np.ndarray, np.ndarray]]:
     """Joints (L, 22, 3) and rotations (L, 22, 3, 3) of every sequence as the live node makes
     them: window k from window k-1's context (shift 1), its newest frame published; the first
-    window answers all its frames. Sequences must be ordered longest first."""
+    window answers all its frames. Sequences must be ordered longest first. chain False: no
+    window gets the previous one's context (the node's chain_context false)."""
     n_win = [len(s.head) - t + 1 for s in seqs]
     if n_win != sorted(n_win, reverse=True) or min(n_win) < 1:
         raise ValueError("sequences must be at least one window long and ordered longest first")
@@ -138,8 +143,9 @@ def generate_live(
             context = type(context)(context.codes[:, :active])
         # the first window gives all its frames, every later one its newest (decoded alone)
         newest = None if k == 0 else 1
-        out = generator.generate(head, hands, offsets, rng, context, 1 if k else 0, newest=newest)
-        context = out.context
+        shift = 1 if k and chain else 0
+        out = generator.generate(head, hands, offsets, rng, context, shift, newest=newest)
+        context = out.context if chain else None
         frames = slice(k, k + t) if k == 0 else slice(k + t - 1, k + t)
         for i in range(active):
             joints[i][frames] = out.joints_m[i]
@@ -174,8 +180,10 @@ def live_streams(
         seq.vis = regime_visibility(regime, one, seed=seed + j)[0]
         seq.imputed = impute_live(models.imputer, seq, t)
         seqs.append(seq)
-    sources = {"dsposer_live": models.generator, "regression_live": models.regressor}
-    streams = {row: generate_live(sources[row], seqs, t, np.random.default_rng(seed))
+    sources = {"dsposer_live": models.generator, "regression_live": models.regressor,
+               "dsposer_live_afresh": models.generator}  # fmt: skip
+    streams = {row: generate_live(sources[row], seqs, t, np.random.default_rng(seed),
+                                  chain=row != "dsposer_live_afresh")
                for row in rows}  # fmt: skip
     return runs, streams
 

@@ -101,6 +101,16 @@ def test_every_frame_after_the_first_window_is_the_newest_frame_of_its_window() 
         assert np.array_equal(first_of_window, want)
 
 
+def test_the_afresh_row_gives_no_window_a_context() -> None:
+    gen = _RecordingGenerator()
+    seqs = [_sequence(10, 0.0), _sequence(8, 100.0)]
+    chained = generate_live(_RecordingGenerator(), seqs, T, np.random.default_rng(0))
+    afresh = generate_live(gen, seqs, T, np.random.default_rng(0), chain=False)
+    assert gen.calls == [(2, 0, None), (2, 0, None), (2, 0, None), (1, 0, None), (1, 0, None)]
+    for (a, _), (b, _) in zip(chained, afresh, strict=True):
+        assert np.array_equal(a, b)  # the same frames from the same windows
+
+
 def test_sequences_must_come_longest_first() -> None:
     with pytest.raises(ValueError, match="longest first"):
         generate_live(_RecordingGenerator(), [_sequence(8, 0), _sequence(10, 0)], T,
