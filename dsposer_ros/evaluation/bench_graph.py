@@ -136,18 +136,6 @@ def _since_take_start(stamps: list[int], gap_ns: int = 500_000_000) -> dict[int,
     return out
 
 
-def _warm_up_stamps(stamps: list[int], gap_ns: int = 500_000_000,
-                    warm_up_ns: int = 500_000_000) -> set[int]:
-    """Stamps within warm_up_ns of the start of the stream or of a gap longer than gap_ns."""
-    out, start = set(), None
-    for i, s in enumerate(stamps):
-        if i == 0 or s - stamps[i - 1] > gap_ns:
-            start = s
-        if s - start < warm_up_ns:
-            out.add(s)
-    return out
-
-
 def cpu_seconds(pid: int) -> float:
     """User + system CPU seconds of a process so far (0 once it is gone)."""
     try:
@@ -274,8 +262,8 @@ def bench_rate(bag: Path, head_hz: float, out_dir: Path, mode: str = "simulated_
         played, tag = out_dir / f"bag_{head_hz:g}hz", f"{head_hz:g}hz"
         head_stamps = set(resample_bag(bag, played, head_hz))
     model_frames = _model_frame_stamps(bag, head_stamps)
-    warming = _warm_up_stamps(sorted(head_stamps))
     since = _since_take_start(sorted(head_stamps))
+    warming = {s for s, t in since.items() if t < 0.5}  # each take's first half second
     live = find_resource("config/live.yaml")
     nodes = plan(GraphOptions(bag=str(played), rate=1.0, mode=mode, params_file=str(live),
                               overrides=overrides))  # fmt: skip
