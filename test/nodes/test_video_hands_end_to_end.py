@@ -115,9 +115,15 @@ def run_graph(
             imputed.publish(stand_in)
             # under load a reader counted by the writer may not have matched it back yet
             assert imputed.wait_for_all_acked(Duration(seconds=15)), guided_node.log()
-            # the nodes subscribe to the images only once their model is loaded
+            # The nodes subscribe to the images only once their model is loaded, one after the
+            # other; the player waits for one subscriber per topic, so without this the guided
+            # node, loading second on a loaded machine, lost the bag's first (hand-free) frames.
+            image_topic = "/camera/image_raw/compressed"
+            assert probe.spin_until(lambda: probe.node.count_subscribers(image_topic) >= 2, 60), \
+                guided_node.log()
             player = graph.start("bag_player", {
                 "bag": str(BAG), "rate": RATE, "topics": PLAYED, "wait_for_subscribers_s": 30.0,
+                "wait_settle_s": 1.0,
             })  # fmt: skip
             # sent again while the bag plays, as an imputer publishes on: a guided node that had
             # not taken in the first one (a loaded machine) gets it before the hand-free frames
@@ -216,9 +222,15 @@ def test_video_mode_finds_the_composited_hands(tmp_path: Path, model_installed: 
               f"{v.get('guided: palm search skipped', 0)} frames skipped")
     assert "guided: palm search skipped" not in last["/hand_detection"]
     assert sum(m.right.visible for m in guided) >= sum(m.right.visible for m in plain) - 3
-    # the stand-in puts both hands outside the image on most of the 13 hand-free frames; the
-    # count is cumulative, so the largest reported (a loaded machine's last status may predate
-    # the last frames)
+    # The stand-in puts both hands outside the image on most of the 13 hand-free frames, the
+    # bag's first: those a loaded machine lost (best-effort images and head poses, first
+    # messages) the node never saw, so the bound is on the hand-free frames it answered. The
+    # count is cumulative: the largest reported (a last status may predate the last frames).
+    free = {int(s) for s in stamps[(share == 0).all(axis=1)]}
+    answered_free = len({stamp_ns(m.header.stamp) for m in guided} & free)
     skipped = [int(values(s).get("guided: palm search skipped", 0))
                for s in diagnostics_of(diags, "/hand_detection_guided")]  # fmt: skip
-    assert max(skipped) >= 5
+    print(f"guided: {answered_free} of {len(free)} hand-free frames answered, "
+          f"{max(skipped)} skipped the palm search")
+    assert answered_free >= 5, f"only {answered_free} of {len(free)} hand-free frames answered"
+    assert max(skipped) >= min(5, answered_free - 4)
