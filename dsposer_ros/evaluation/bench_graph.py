@@ -69,7 +69,8 @@ def resample_bag(source: Path, target: Path, head_hz: float) -> list[int]:
             else:
                 others.append((m.topic, m.msgtype, m.log_time_ns, m.data))
     stamps = np.array([h[1].header.stamp.sec * 10**9 + h[1].header.stamp.nanosec for h in heads])
-    grid = np.arange(stamps[0], stamps[-1], round(1e9 / head_hz))
+    step = round(1e9 / head_hz)
+    grid = np.arange(stamps[0], stamps[-1] + step, step)
     out: list[tuple[str, str, int, bytes]] = list(others)
     period = float(np.median(np.diff(stamps)))
     if abs(1e9 / period - head_hz) < 0.5:  # the bag's own rate: its poses as they are
@@ -78,12 +79,15 @@ def resample_bag(source: Path, target: Path, head_hz: float) -> list[int]:
                 for log, msg in heads]  # fmt: skip
     played = [int(x) for x in stamps] if not grid.size else []
     for t in grid:
-        i = min(int(np.searchsorted(stamps, t, side="right")) - 1, len(stamps) - 2)
-        if stamps[i + 1] - stamps[i] > 2 * period:
+        i = int(np.searchsorted(stamps, t, side="right")) - 1
+        last = i == len(stamps) - 1 or stamps[i + 1] - stamps[i] > 2 * period
+        if last and t - stamps[i] >= step:
             continue  # a gap between takes stays a gap
         played.append(int(t))
-        a, b = heads[i][1], heads[i + 1][1]
-        w = (t - stamps[i]) / max(stamps[i + 1] - stamps[i], 1)
+        # A take's last pose is held for one head period past it, as a headset streams on: the
+        # hands of its last frame otherwise wait for the next take's first pose to be paired.
+        a, b = heads[i][1], heads[i if last else i + 1][1]
+        w = 0.0 if last else (t - stamps[i]) / max(stamps[i + 1] - stamps[i], 1)
         msg = PoseStamped()
         msg.header.frame_id = a.header.frame_id
         msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(t), 10**9)
