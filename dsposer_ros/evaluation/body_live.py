@@ -26,6 +26,7 @@ from typing import Any, Final
 
 import numpy as np
 import yaml
+from tqdm import tqdm
 
 from dsposer_ros import skeleton
 from dsposer_ros.evaluation.body_metrics import window_metrics
@@ -121,19 +122,22 @@ def _lockstep(n_windows: list[int]) -> Iterator[tuple[int, int]]:
 
 def generate_live(
     generator: BodyWindowGenerator, seqs: list[LiveSequence], t: int, rng: np.random.Generator,
-    chain: bool = True,
+    chain: bool = True, desc: str | None = None,
 ) -> list[tuple[np.ndarray, np.ndarray]]:
     """Joints (L, 22, 3) and rotations (L, 22, 3, 3) of every sequence as the live node makes
     them: window k from window k-1's context (shift 1), its newest frame published; the first
     window answers all its frames. Sequences must be ordered longest first. chain False: no
-    window gets the previous one's context (the node's chain_context false)."""
+    window gets the previous one's context (the node's chain_context false). desc: a progress
+    bar with this label (the whole test split takes minutes per row)."""
     n_win = [len(s.head) - t + 1 for s in seqs]
     if n_win != sorted(n_win, reverse=True) or min(n_win) < 1:
         raise ValueError("sequences must be at least one window long and ordered longest first")
     joints = [np.zeros((len(s.head), skeleton.NUM_JOINTS, 3)) for s in seqs]
     rots = [np.zeros((len(s.head), skeleton.NUM_JOINTS, 3, 3)) for s in seqs]
     context = None
-    for k, active in _lockstep(n_win):
+    steps = tqdm(_lockstep(n_win), total=max(n_win), desc=desc, unit="window", mininterval=10.0,
+                 disable=desc is None)
+    for k, active in steps:
         group = seqs[:active]
         head = np.stack([s.head[k : k + t] for s in group]).astype(np.float32)
         hands = ImputedHands(*(np.stack([getattr(s.imputed[k], f) for s in group])  # type: ignore[index]
@@ -183,7 +187,7 @@ def live_streams(
     sources = {"dsposer_live": models.generator, "regression_live": models.regressor,
                "dsposer_live_afresh": models.generator}  # fmt: skip
     streams = {row: generate_live(sources[row], seqs, t, np.random.default_rng(seed),
-                                  chain=row != "dsposer_live_afresh")
+                                  chain=row != "dsposer_live_afresh", desc=f"{row} {regime}")
                for row in rows}  # fmt: skip
     return runs, streams
 
