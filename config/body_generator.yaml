@@ -21,7 +21,9 @@
     revise_frames: 0              # diffusion: shared frames keep their codes (revising the
                                   # newest ones measured worse: model card)
     chain_context: true           # each window given the previous one's codes; false: afresh
-                                  # (stride 1: better on 2 of 3 bundled bags; README)
+                                  # (live.yaml: false, README)
+    coupled_sampling: false       # diffusion: samples draw at fixed quantiles, not fresh random
+                                  # numbers (afresh windows agree; live.yaml: true)
     blend_frames: 5               # fade a new window's disagreement at its border over 5 frames
     smoothing_min_cutoff_hz: 0.0  # One Euro smoothing of the joints relative to the head: off
                                   # here (exact offline scoring); live.yaml: 1.0 (less flicker)

@@ -151,8 +151,8 @@ def stream_quality(bodies: list, inputs: StreamInputs) -> dict:
 def bench(model: Path, bags: list[Path], blends: list[int], stride: int, head_rate_hz: int,
           threads: int, smoothings: list[str] = ("off",), revisions: list[int] = (0,),
           supersedes: list[float] = (0.0,), chain_context: bool = True,
-          seeds: int = 1) -> dict:  # fmt: skip
-    generator = load_body_generator(model, threads=threads)
+          seeds: int = 1, options: dict | None = None) -> dict:  # fmt: skip
+    generator = load_body_generator(model, threads=threads, **(options or {}))
     carry_ahead = 0.75 if stride == 1 else 0.5  # as config/live.yaml and the offline default
     offsets = default_offsets(generator.meta)
     inputs = [stream_inputs(b, head_rate_hz=head_rate_hz, stride=stride) for b in bags]
@@ -160,7 +160,7 @@ def bench(model: Path, bags: list[Path], blends: list[int], stride: int, head_ra
         "model": str(model), "kind": generator.kind, "stride": stride,
         "head_rate_hz": head_rate_hz, "bags": [b.name for b in bags],
         "ground_truth_jump_cm": _stats(np.concatenate([_truth_jumps(i) for i in inputs]), 100),
-        "chain_context": chain_context, "seeds": seeds, "blend": {},
+        "chain_context": chain_context, "seeds": seeds, "options": options or {}, "blend": {},
     }  # fmt: skip
     configs = [(b, sm, r, x) for r in revisions for b in blends for sm in smoothings
                for x in supersedes]  # fmt: skip
@@ -202,6 +202,11 @@ def bench(model: Path, bags: list[Path], blends: list[int], stride: int, head_ra
     return result
 
 
+def _options(a: argparse.Namespace) -> dict:
+    out: dict = {"guidance": a.guidance} if a.guidance else {}
+    return {**out, "coupled_sampling": True} if a.coupled else out
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--model", type=Path, default=None, help="generator folder (default: bundled)")
@@ -219,6 +224,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--no-context", action="store_true",
                    help="generate every window afresh (BodyStream.chain_context False)")
     p.add_argument("--seeds", type=int, default=1, help="generator draws per bag (mean)")
+    p.add_argument("--guidance", default=None, help="the generator's guidance (default: its own)")
+    p.add_argument("--coupled", action="store_true",
+                   help="coupled sampling (the body generator's coupled_sampling)")
     p.add_argument("--out", type=Path, default=None, help="also write the JSON here")
     a = p.parse_args(argv)
     model = a.model or find_resource("models/body_generator")
@@ -226,7 +234,7 @@ def main(argv: list[str] | None = None) -> int:
     started = time.monotonic()
     result = bench(model, bags, a.blend or [0, 5], a.stride, a.head_rate, a.threads,
                    a.smoothing or ["off"], a.revise or [0], a.supersede or [0.0],
-                   not a.no_context, a.seeds)
+                   not a.no_context, a.seeds, _options(a))
     result["wall_s"] = round(time.monotonic() - started, 1)
     print(f"{'blend':>5} {'border jump cm p50/p95/max':>28} {'inside jump cm p50/p95/max':>28} "
           f"{'generate ms p50/p95':>20} {'MPJPE cm':>9}  jitter / truth per bag")  # fmt: skip

@@ -14,12 +14,14 @@ a start). Random-span regimes draw their spans over the whole sequence, not per 
 
 Rows: dsposer_live (the main generator at its defaults), regression_live (the regressor); on
 request dsposer_live_afresh (every window generated without the previous one's codes: the body
-generator's `chain_context: false`).
+generator's `chain_context: false`) and dsposer_live_coupled (afresh, mean guidance and coupled
+sampling: `chain_context: false`, `guidance: mean`, `coupled_sampling: true`).
 """
 
 from __future__ import annotations
 
 from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Final
@@ -38,7 +40,12 @@ from dsposer_ros.resources import find_resource
 from dsposer_ros.signals.one_euro import NODE_DERIVATIVE_CUTOFF_HZ, OneEuroFilter
 
 LIVE_ROWS: Final = ("dsposer_live", "regression_live")
-ALL_LIVE_ROWS: Final = (*LIVE_ROWS, "dsposer_live_afresh")
+ALL_LIVE_ROWS: Final = (*LIVE_ROWS, "dsposer_live_afresh", "dsposer_live_coupled")
+# Per opt-in row: (chain the windows' codes, generator attributes set for that row)
+_ROW_SETTINGS: Final = {
+    "dsposer_live_afresh": (False, {}),
+    "dsposer_live_coupled": (False, {"guidance": "mean", "coupled_sampling": True}),
+}
 
 
 def live_smoothing(path: Path | None = None) -> tuple[float, float, float] | None:
@@ -184,12 +191,32 @@ def live_streams(
         seq.vis = regime_visibility(regime, one, seed=seed + j)[0]
         seq.imputed = impute_live(models.imputer, seq, t)
         seqs.append(seq)
-    sources = {"dsposer_live": models.generator, "regression_live": models.regressor,
-               "dsposer_live_afresh": models.generator}  # fmt: skip
-    streams = {row: generate_live(sources[row], seqs, t, np.random.default_rng(seed),
-                                  chain=row != "dsposer_live_afresh", desc=f"{row} {regime}")
-               for row in rows}  # fmt: skip
+    streams = {row: row_stream(row, models, seqs, t, seed, f"{row} {regime}") for row in rows}
     return runs, streams
+
+
+def row_stream(
+    row: str, models: Any, seqs: list[LiveSequence], t: int, seed: int, desc: str | None = None
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """generate_live for one live row: its model, chaining and generator settings (restored
+    after)."""
+    source = models.regressor if row == "regression_live" else models.generator
+    chain, settings = _ROW_SETTINGS.get(row, (True, {}))
+    with _attributes(source, settings):
+        return generate_live(source, seqs, t, np.random.default_rng(seed), chain=chain, desc=desc)
+
+
+@contextmanager
+def _attributes(obj: Any, values: dict[str, Any]) -> Iterator[None]:
+    """obj's attributes set to values for the block, then restored."""
+    before = {k: getattr(obj, k) for k in values}
+    try:
+        for k, v in values.items():
+            setattr(obj, k, v)
+        yield
+    finally:
+        for k, v in before.items():
+            setattr(obj, k, v)
 
 
 def score_live(

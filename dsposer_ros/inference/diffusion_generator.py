@@ -77,8 +77,13 @@ class DiffusionBodyGenerator:
         provider: str = "cpu",
         on_note: Callable[[str], None] | None = None,
         revise_frames: int = 0,
+        coupled_sampling: bool = False,
     ) -> None:
         path = Path(path)
+        # Sample s of S draws every code at the quantile (s + 0.5) / S of its distribution
+        # instead of at a fresh uniform: a window generated afresh then agrees with the one
+        # before wherever the distributions agree (live jitter; the model card).
+        self.coupled_sampling = bool(coupled_sampling)
         if revise_frames < 0:
             raise ModelError(f"revise_frames must be >= 0, got {revise_frames}")
         # Of the frames a window shares with the previous one, the newest revise_frames get new
@@ -174,8 +179,11 @@ class DiffusionBodyGenerator:
             return self.denoiser.run(None, feed)[0]
 
         fixed, keep = self._fixed(context, shift, n)
+        quantiles = None
+        if self.coupled_sampling:  # rows are sample-major: row r is sample r // b
+            quantiles = (np.arange(n) // b + 0.5) / self.samples
         codes = generate_codes(
-            denoise, self.schedule, (n, self.window), self.steps, rng, fixed, keep
+            denoise, self.schedule, (n, self.window), self.steps, rng, fixed, keep, quantiles
         )
         body = self.decoder.run(None, {"codes": codes})[0]
         body = body.reshape(self.samples, b, self.window, -1)

@@ -124,10 +124,22 @@ def step_sequence(num_steps: int, inference_steps: int) -> list[int]:
     return [int(t) for t in ts]
 
 
-def sample_categorical(probs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """One index per row of probs (..., C) (inverse CDF on one uniform per row)."""
+def sample_categorical(
+    probs: np.ndarray, rng: np.random.Generator, quantiles: np.ndarray | None = None
+) -> np.ndarray:
+    """One index per row of probs (..., C) (inverse CDF on one uniform per row).
+
+    quantiles (N,) for probs (N, ...): every row of probs[n] is drawn at quantiles[n] instead. Each
+    draw still has the distribution's law when the quantile is uniform, but draws at one quantile
+    agree wherever their distributions do: a frame whose code distribution barely changes keeps
+    its code from frame to frame and window to window, where fresh uniforms flicker.
+    """
     cdf = np.cumsum(probs, axis=-1)
-    u = rng.uniform(size=(*probs.shape[:-1], 1)) * cdf[..., -1:]
+    if quantiles is None:
+        u = rng.uniform(size=(*probs.shape[:-1], 1))
+    else:
+        u = np.asarray(quantiles, np.float64).reshape(-1, *([1] * (probs.ndim - 1)))
+    u = u * cdf[..., -1:]
     return np.minimum((cdf < u).sum(axis=-1), probs.shape[-1] - 1).astype(np.int64)
 
 
@@ -139,11 +151,14 @@ def generate_codes(
     rng: np.random.Generator,
     fixed: np.ndarray | None = None,
     fixed_count: int = 0,
+    quantiles: np.ndarray | None = None,
 ) -> np.ndarray:
     """Codes (N, T) denoised from all-[MASK] in inference_steps steps (reverse of Eq. 9).
 
     fixed (N, fixed_count): codes of the first fixed_count frames, kept as they are (clean) at
-    every step, so the new frames are generated to continue them.
+    every step, so the new frames are generated to continue them. quantiles (N,): draw every
+    token of row n at that quantile of its distribution instead of at a fresh uniform (coupled
+    sampling, see sample_categorical).
     """
     tokens = np.full(shape, schedule.mask_token, dtype=np.int64)
     if fixed_count:
@@ -154,9 +169,9 @@ def generate_codes(
         log_p0 = denoise(tokens, step)
         if s == 0:  # the last move: z0 itself from the network's distribution
             p = np.exp(log_p0 - log_p0.max(axis=-1, keepdims=True))
-            nxt = sample_categorical(p, rng)
+            nxt = sample_categorical(p, rng, quantiles)
         else:
-            nxt = sample_categorical(schedule.posterior(log_p0, tokens, s, t), rng)
+            nxt = sample_categorical(schedule.posterior(log_p0, tokens, s, t), rng, quantiles)
         if fixed_count:
             nxt[:, :fixed_count] = fixed[:, :fixed_count]
         tokens = nxt

@@ -123,6 +123,12 @@ class BodyGeneratorNode(AutostartLifecycleNode):
             "keep theirs); false: every window afresh (measured better at stride 1 on two of "
             "three bundled bags: README, live latency).",
         )  # fmt: skip
+        self.coupled_sampling = declare(
+            self, "coupled_sampling", False,
+            "Diffusion: each sample draws its codes at a fixed quantile of their distributions "
+            "instead of at fresh random numbers, so windows generated afresh agree where their "
+            "distributions do (less flicker live; README, live latency).",
+        )  # fmt: skip
         self.blend_frames = declare(
             self, "blend_frames", 5,
             "Fade the disagreement of a new window with the body already published at its border "
@@ -179,6 +185,7 @@ class BodyGeneratorNode(AutostartLifecycleNode):
         chosen = {
             "num_samples": self.num_samples, "steps": self.steps, "guidance": self.guidance,
             "uncertainty": self.uncertainty, "revise_frames": self.revise_frames,
+            "coupled_sampling": self.coupled_sampling,
         }  # fmt: skip
         options: dict[str, Any] = {k: v for k, v in chosen.items() if v}
         if self.execution_provider.strip().lower() != "cpu":

@@ -4,6 +4,7 @@ generation order (window k from window k-1's context, shift 1, its newest frame 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -14,6 +15,7 @@ from dsposer_ros.evaluation.body_live import (
     contiguous_runs,
     cut,
     generate_live,
+    row_stream,
     smooth_stream,
     stitch,
 )
@@ -60,8 +62,11 @@ class _RecordingGenerator:
 
     def __init__(self) -> None:
         self.calls: list[tuple[int, int, int | None]] = []
+        self.guidance, self.coupled_sampling = "sample", False
+        self.settings: set[tuple[str, bool]] = set()
 
     def generate(self, head, imputed, offsets_m, rng, context=None, shift=0, newest=None) -> _Out:
+        self.settings.add((self.guidance, self.coupled_sampling))
         b = head.shape[0]
         if context is not None:
             assert context.codes.shape == (1, b, T)  # sliced to the active sequences
@@ -109,6 +114,20 @@ def test_the_afresh_row_gives_no_window_a_context() -> None:
     assert gen.calls == [(2, 0, None), (2, 0, None), (2, 0, None), (1, 0, None), (1, 0, None)]
     for (a, _), (b, _) in zip(chained, afresh, strict=True):
         assert np.array_equal(a, b)  # the same frames from the same windows
+
+
+def test_each_live_row_runs_its_settings_and_restores_them() -> None:
+    models = SimpleNamespace(generator=_RecordingGenerator(), regressor=_RecordingGenerator())
+    seqs = [_sequence(10, 0.0), _sequence(8, 100.0)]
+    row_stream("dsposer_live_coupled", models, seqs, T, 0)
+    gen = models.generator
+    assert gen.settings == {("mean", True)} and all(c[2] is None for c in gen.calls)  # afresh
+    assert (gen.guidance, gen.coupled_sampling) == ("sample", False)  # restored
+    gen.settings.clear()
+    row_stream("dsposer_live", models, seqs, T, 0)
+    assert gen.settings == {("sample", False)} and gen.calls[-1][2] is not None  # chained
+    row_stream("regression_live", models, seqs, T, 0)
+    assert models.regressor.calls and len(gen.calls) == 10
 
 
 def test_sequences_must_come_longest_first() -> None:

@@ -86,6 +86,21 @@ def test_revised_frames_get_new_codes_and_the_older_shared_ones_stay() -> None:
         load_body_generator(MODEL, revise_frames=-1)
 
 
+def test_coupled_sampling_repeats_a_window_whatever_the_rng() -> None:
+    # live windows generated afresh: with mean guidance and coupled sampling the same inputs give
+    # the same body from any generator state (no flicker); independent draws differ
+    head, imputed = _inputs()
+    coupled = load_body_generator(MODEL, threads=1, samples=4, guidance="mean",
+                                  coupled_sampling=True)  # fmt: skip
+    a, b = (coupled.generate(head, imputed, None, np.random.default_rng(k)) for k in (1, 2))
+    assert np.array_equal(a.context.codes, b.context.codes)
+    assert np.array_equal(a.joints_m, b.joints_m)
+    assert not np.array_equal(a.context.codes[0], a.context.codes[-1])  # samples still differ
+    fresh = load_body_generator(MODEL, threads=1, samples=4, guidance="mean")
+    c, d = (fresh.generate(head, imputed, None, np.random.default_rng(k)) for k in (1, 2))
+    assert not np.array_equal(c.context.codes, d.context.codes)
+
+
 @pytest.mark.parametrize("guidance", ["mean", "sample", "dropout", "embedding", "head_only"])
 def test_every_guidance_mode_and_position_only_hands(guidance: str) -> None:
     g = load_body_generator(MODEL, threads=1, steps=1, samples=1, guidance=guidance,

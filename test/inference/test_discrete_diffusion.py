@@ -3,6 +3,8 @@ matrix products and Bayes' rule on a small codebook."""
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -99,6 +101,26 @@ def test_step_sequences_descend_to_zero() -> None:
 def test_sample_categorical_frequencies() -> None:
     p = np.array([0.1, 0.0, 0.6, 0.3])
     draws = sample_categorical(np.tile(p, (100_000, 1)), np.random.default_rng(2))
+    assert np.allclose(np.bincount(draws, minlength=4) / draws.size, p, atol=5e-3)
+
+
+def test_sample_categorical_at_quantiles_agrees_where_distributions_do() -> None:
+    p = np.array([0.1, 0.0, 0.6, 0.3])
+    rows = np.tile(p, (3, 5, 1))  # 3 rows of 5 frames, one distribution
+    draws = sample_categorical(rows, np.random.default_rng(0), np.array([0.05, 0.5, 0.95]))
+    assert np.array_equal(draws, np.array([[0] * 5, [2] * 5, [3] * 5]))  # the quantiles' codes
+    # a small change of the distribution keeps the code; fresh uniforms flicker
+    q = np.array([0.12, 0.0, 0.58, 0.3])
+    quarters = (np.arange(4) + 0.5) / 4
+    coupled = [sample_categorical(np.tile(x, (4, 1)), np.random.default_rng(k), quarters)
+               for k, x in enumerate((p, q))]  # fmt: skip
+    assert np.array_equal(*coupled)
+    fresh = [sample_categorical(np.tile(x, (4, 1)), np.random.default_rng(k)) for k, x in
+             enumerate((p, q, p, q, p))]  # fmt: skip
+    assert any(not np.array_equal(a, b) for a, b in itertools.pairwise(fresh))
+    # drawn at uniform quantiles, the law is the distribution's
+    u = np.random.default_rng(5).uniform(size=100_000)
+    draws = sample_categorical(np.tile(p, (100_000, 1)), np.random.default_rng(0), u)
     assert np.allclose(np.bincount(draws, minlength=4) / draws.size, p, atol=5e-3)
 
 
