@@ -18,7 +18,13 @@ import json
 import time
 from pathlib import Path
 
-from dsposer_ros.evaluation.body_live import LIVE_ROWS, LIVE_SMOOTHING, live_streams, score_live
+from dsposer_ros.evaluation.body_live import (
+    ALL_LIVE_ROWS,
+    LIVE_ROWS,
+    LIVE_SMOOTHING,
+    live_streams,
+    score_live,
+)
 from dsposer_ros.evaluation.body_metrics import mean_ci95
 from dsposer_ros.evaluation.body_rows import PAPER_REGIME, REGIMES, load_truth, subsample
 from dsposer_ros.signals.one_euro import parse_one_euro as parse_setting
@@ -59,7 +65,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--vqvae", type=Path, default=Path("models/body_vqvae"))
     p.add_argument("--split", default="val")
     p.add_argument("--regime", default=PAPER_REGIME, choices=REGIMES)
-    p.add_argument("--rows", nargs="+", default=list(LIVE_ROWS), choices=LIVE_ROWS)
+    p.add_argument("--rows", nargs="+", default=list(LIVE_ROWS), choices=ALL_LIVE_ROWS)
     p.add_argument("--settings", nargs="+", default=list(DEFAULT_SETTINGS))
     p.add_argument("--jitter-limit", type=float, default=2.0, help="x the ground truth's jitter")
     p.add_argument("--stride", type=int, default=20)
