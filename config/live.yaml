@@ -21,6 +21,16 @@ body_generator:
     # a busy moment costs a window instead of queueing latency (60 Hz on 2 cores, same machine
     # and hour, 3 runs each: after each take's first 0.5 s p99 80-159 ms with 1, 251-384 with 50).
     window_queue_depth: 1
+    # Every window generated afresh (a chained window keeps codes drawn when their frames were
+    # newest, with the hands known then, and the denoiser follows them), its samples drawn at
+    # fixed quantiles with the hands' mean as condition, so consecutive windows agree where
+    # their code distributions do. Validation split, 90-degree cone, smoothed as below
+    # (`dsposer sweep-smoothing --split val`, docs/benchmarks/smoothing_val_live_rows.json):
+    # MPJPE 2.92 cm, jitter 1.63x the ground truth's; chained (the node's defaults) 3.25 cm /
+    # 1.36x; afresh with independent draws 2.97 cm / 2.11x. Test subsets: README.
+    chain_context: false
+    guidance: mean
+    coupled_sampling: true
     # Stride-1 windows answer each frame from a window's newest frame, where independent samples
     # flicker: jitter 5.5x the ground truth's on the demo bag, 2.1x with this (MPJPE +0.07 cm;
     # `python -m dsposer_ros.evaluation.bench_body_stream --stride 1 --smoothing off

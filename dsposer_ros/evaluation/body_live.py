@@ -2,19 +2,21 @@
 
 Offline (the paper's setting) a window of 40 frames is generated every 20 frames and each frame's
 body comes from a window that also saw up to 39 frames after it. Live (config/live.yaml) the
-imputer runs for every new frame on the window ending there, the generator makes that window with
-the previous window's codes kept (context, shift 1) and publishes its newest frame, smoothed by
-the One Euro filter relative to the head joint; so every body has seen no future frame. These
-rows run that: per contiguous run of test windows (one take, or part of one), the frames are
-stitched back into a sequence, every frame gets the window ending at it (imputed on that window
-alone, causally), windows are generated in order with the context (all sequences in lockstep, one
+imputer runs for every new frame on the window ending there, the generator makes that window
+(afresh, or with the previous window's codes kept: context, shift 1) and publishes its newest
+frame, smoothed by the One Euro filter relative to the head joint; so every body has seen no
+future frame. These rows run that: per contiguous run of test windows (one take, or part of one),
+the frames are stitched back into a sequence, every frame gets the window ending at it (imputed
+on that window alone, causally), windows are generated in order (all sequences in lockstep, one
 batch per step), and the stream is cut back into the evaluation's windows and scored like every
 other row. The first window of a sequence answers all its frames at once (as the node does after
 a start). Random-span regimes draw their spans over the whole sequence, not per window.
 
-Rows: dsposer_live (the main generator at its defaults), regression_live (the regressor); on
-request dsposer_live_afresh (every window generated without the previous one's codes: the body
-generator's `chain_context: false`) and dsposer_live_coupled (afresh, mean guidance and coupled
+Rows: dsposer_live (the main generator as config/live.yaml sets it: chain_context, guidance,
+coupled_sampling), regression_live (the regressor); on request, fixed settings to compare with:
+dsposer_live_chained (every window given the previous one's codes, the model's own guidance and
+independent draws: the node's defaults), dsposer_live_afresh (no window given the previous
+one's codes: `chain_context: false`) and dsposer_live_coupled (afresh, mean guidance, coupled
 sampling: `chain_context: false`, `guidance: mean`, `coupled_sampling: true`).
 """
 
@@ -40,20 +42,20 @@ from dsposer_ros.resources import find_resource
 from dsposer_ros.signals.one_euro import NODE_DERIVATIVE_CUTOFF_HZ, OneEuroFilter
 
 LIVE_ROWS: Final = ("dsposer_live", "regression_live")
-ALL_LIVE_ROWS: Final = (*LIVE_ROWS, "dsposer_live_afresh", "dsposer_live_coupled")
-# Per opt-in row: (chain the windows' codes, generator attributes set for that row)
-_ROW_SETTINGS: Final = {
-    "dsposer_live_afresh": (False, {}),
-    "dsposer_live_coupled": (False, {"guidance": "mean", "coupled_sampling": True}),
-}
+ALL_LIVE_ROWS: Final = (*LIVE_ROWS, "dsposer_live_chained", "dsposer_live_afresh",
+                        "dsposer_live_coupled")  # fmt: skip
+
+
+def _live_params(path: Path | None = None) -> dict[str, Any]:
+    path = path or find_resource("config/live.yaml")
+    return yaml.safe_load(path.read_text())["body_generator"]["ros__parameters"]
 
 
 def live_smoothing(path: Path | None = None) -> tuple[float, float, float] | None:
     """The body generator's smoothing in config/live.yaml (min cutoff Hz, beta, derivative
     cutoff Hz; None where it is off): the live rows score what the live graph is configured to
     publish, read from the same file, not a copy."""
-    path = path or find_resource("config/live.yaml")
-    params = yaml.safe_load(path.read_text())["body_generator"]["ros__parameters"]
+    params = _live_params(path)
     cutoff = float(params.get("smoothing_min_cutoff_hz", 0.0))
     if cutoff <= 0:
         return None
@@ -62,7 +64,28 @@ def live_smoothing(path: Path | None = None) -> tuple[float, float, float] | Non
     return (cutoff, beta, float(derivative))
 
 
+def live_generation(path: Path | None = None) -> tuple[bool, dict[str, Any]]:
+    """How config/live.yaml has the body generator make its windows: whether each is given the
+    previous one's codes (chain_context) and the generator attributes it sets (guidance,
+    coupled_sampling; the model's own where the file leaves them empty or off)."""
+    params = _live_params(path)
+    settings: dict[str, Any] = {}
+    if params.get("guidance"):
+        settings["guidance"] = str(params["guidance"])
+    if params.get("coupled_sampling"):
+        settings["coupled_sampling"] = True
+    return bool(params.get("chain_context", True)), settings
+
+
 LIVE_SMOOTHING: Final = live_smoothing()
+# Per row: (chain the windows' codes, generator attributes set for that row). dsposer_live is
+# what config/live.yaml configures; the others are fixed settings to compare it with.
+ROW_SETTINGS: Final = {
+    "dsposer_live": live_generation(),
+    "dsposer_live_chained": (True, {}),
+    "dsposer_live_afresh": (False, {}),
+    "dsposer_live_coupled": (False, {"guidance": "mean", "coupled_sampling": True}),
+}
 _FIELDS: Final = ("mean", "aleatoric", "epistemic", "observed")
 
 
@@ -201,7 +224,7 @@ def row_stream(
     """generate_live for one live row: its model, chaining and generator settings (restored
     after)."""
     source = models.regressor if row == "regression_live" else models.generator
-    chain, settings = _ROW_SETTINGS.get(row, (True, {}))
+    chain, settings = ROW_SETTINGS.get(row, (True, {}))
     with _attributes(source, settings):
         return generate_live(source, seqs, t, np.random.default_rng(seed), chain=chain, desc=desc)
 

@@ -120,8 +120,8 @@ class BodyGeneratorNode(AutostartLifecycleNode):
         self.chain_context = declare(
             self, "chain_context", True,
             "Generate each window given the codes of the previous one (the frames they share "
-            "keep theirs); false: every window afresh (measured better at stride 1 on two of "
-            "three bundled bags: README, live latency).",
+            "keep theirs); false: every window afresh (live.yaml: false, more accurate at "
+            "stride 1; README, live latency).",
         )  # fmt: skip
         self.coupled_sampling = declare(
             self, "coupled_sampling", False,

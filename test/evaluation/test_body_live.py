@@ -4,6 +4,7 @@ generation order (window k from window k-1's context, shift 1, its newest frame 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -11,10 +12,12 @@ import pytest
 
 from dsposer_ros import skeleton
 from dsposer_ros.evaluation.body_live import (
+    ROW_SETTINGS,
     LiveSequence,
     contiguous_runs,
     cut,
     generate_live,
+    live_generation,
     row_stream,
     smooth_stream,
     stitch,
@@ -22,6 +25,7 @@ from dsposer_ros.evaluation.body_live import (
 from dsposer_ros.inference.imputer import ImputedHands
 
 T = 6
+REPO = Path(__file__).resolve().parents[2]
 
 
 def _windows(seq: np.ndarray, stride: int) -> np.ndarray:
@@ -124,10 +128,20 @@ def test_each_live_row_runs_its_settings_and_restores_them() -> None:
     assert gen.settings == {("mean", True)} and all(c[2] is None for c in gen.calls)  # afresh
     assert (gen.guidance, gen.coupled_sampling) == ("sample", False)  # restored
     gen.settings.clear()
-    row_stream("dsposer_live", models, seqs, T, 0)
+    row_stream("dsposer_live_chained", models, seqs, T, 0)
     assert gen.settings == {("sample", False)} and gen.calls[-1][2] is not None  # chained
     row_stream("regression_live", models, seqs, T, 0)
     assert models.regressor.calls and len(gen.calls) == 10
+
+
+def test_dsposer_live_generates_as_config_live_yaml_says(tmp_path: Path) -> None:
+    assert ROW_SETTINGS["dsposer_live"] == live_generation(REPO / "config" / "live.yaml")
+    other = tmp_path / "live.yaml"
+    other.write_text("body_generator:\n  ros__parameters:\n    guidance: ''\n")
+    assert live_generation(other) == (True, {})  # the node's defaults: chained, model's own
+    other.write_text("body_generator:\n  ros__parameters:\n    chain_context: false\n"
+                     "    guidance: dropout\n    coupled_sampling: true\n")  # fmt: skip
+    assert live_generation(other) == (False, {"guidance": "dropout", "coupled_sampling": True})
 
 
 def test_sequences_must_come_longest_first() -> None:

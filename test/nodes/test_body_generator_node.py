@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 from diagnostic_msgs.msg import DiagnosticArray
 from dsposer_msgs.msg import BodyPose, ImputedHandTrajectory
 from geometry_msgs.msg import PoseStamped
@@ -145,9 +146,13 @@ def test_60_hz_head_input_and_a_bad_window(tmp_path, rclpy_context, body_model) 
 
 
 def test_a_burst_of_live_windows_with_a_queue_of_one(tmp_path, rclpy_context, body_model) -> None:
-    """window_queue_depth 1 (live.yaml): windows that arrive while one is generated give way to
-    the newest, counted on /diagnostics; live windows overlap, so from the first window the node
+    """The body generator as config/live.yaml sets it (window_queue_depth 1, windows afresh,
+    coupled sampling, smoothing): windows that arrive while one is generated give way to the
+    newest, counted on /diagnostics; live windows overlap, so from the first window the node
     takes (the burst's first may itself give way) to the newest, every head pose gets its body."""
+    live = yaml.safe_load(find_resource("config/live.yaml").read_text())
+    live = live["body_generator"]["ros__parameters"]
+    assert live["window_queue_depth"] == 1
     inputs = body_inputs(find_resource("bags/bandai_test_walk"), frames=90, stride=1)
     burst = [inputs.windows[i] for i in range(60, 90)]  # 30 windows, each 40 frames long
     probe = Probe(rclpy_context)
@@ -157,7 +162,7 @@ def test_a_burst_of_live_windows_with_a_queue_of_one(tmp_path, rclpy_context, bo
     diags = probe.collect(DiagnosticArray, "/diagnostics", wait=False)
     last = stamp_ns(burst[-1].stamps[-1])
     with ProcessGraph(tmp_path / "logs") as graph:
-        node = start(graph, body_model, window_queue_depth=1)
+        node = start(graph, body_model, **live)
         assert probe.wait_for_subscribers(), node.log()
         for head in inputs.heads:
             heads.publish(head)
@@ -174,6 +179,7 @@ def test_a_burst_of_live_windows_with_a_queue_of_one(tmp_path, rclpy_context, bo
         ), node.log()  # fmt: skip
         probe.spin_for(1.2)  # the last /diagnostics
         assert node.popen.poll() is None
+        assert "ignored" not in node.log() or "regression" in node.log(), node.log()
     got = [stamp_ns(b.header.stamp) for b in bodies]
     stamps = [stamp_ns(h.header.stamp) for h in inputs.heads]
     firsts = [stamp_ns(w.stamps[0]) for w in burst]
