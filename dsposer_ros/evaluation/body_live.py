@@ -225,6 +225,8 @@ def row_stream(
     after)."""
     source = models.regressor if row == "regression_live" else models.generator
     chain, settings = ROW_SETTINGS.get(row, (True, {}))
+    # as the node does, a setting the backend lacks is ignored (the regressor has no sampling)
+    settings = {k: v for k, v in settings.items() if hasattr(source, k)}
     with _attributes(source, settings):
         return generate_live(source, seqs, t, np.random.default_rng(seed), chain=chain, desc=desc)
 

@@ -70,7 +70,7 @@ class _RecordingGenerator:
         self.settings: set[tuple[str, bool]] = set()
 
     def generate(self, head, imputed, offsets_m, rng, context=None, shift=0, newest=None) -> _Out:
-        self.settings.add((self.guidance, self.coupled_sampling))
+        self.settings.add((self.guidance, getattr(self, "coupled_sampling", None)))
         b = head.shape[0]
         if context is not None:
             assert context.codes.shape == (1, b, T)  # sliced to the active sequences
@@ -132,6 +132,10 @@ def test_each_live_row_runs_its_settings_and_restores_them() -> None:
     assert gen.settings == {("sample", False)} and gen.calls[-1][2] is not None  # chained
     row_stream("regression_live", models, seqs, T, 0)
     assert models.regressor.calls and len(gen.calls) == 10
+    # a generator without sampling (the regressor as the main model) runs the row without it
+    del gen.coupled_sampling
+    row_stream("dsposer_live_coupled", models, seqs, T, 0)
+    assert gen.guidance == "sample" and not hasattr(gen, "coupled_sampling")
 
 
 def test_dsposer_live_generates_as_config_live_yaml_says(tmp_path: Path) -> None:
