@@ -183,7 +183,7 @@ class BodyGeneratorNode(AutostartLifecycleNode):
 
     def _options(self) -> dict[str, Any]:
         chosen = {
-            "num_samples": self.num_samples, "steps": self.steps, "guidance": self.guidance,
+            "samples": self.num_samples, "steps": self.steps, "guidance": self.guidance,
             "uncertainty": self.uncertainty, "revise_frames": self.revise_frames,
             "coupled_sampling": self.coupled_sampling,
         }  # fmt: skip

@@ -162,13 +162,19 @@ def test_a_burst_of_live_windows_with_a_queue_of_one(tmp_path, rclpy_context, bo
     diags = probe.collect(DiagnosticArray, "/diagnostics", wait=False)
     last = stamp_ns(burst[-1].stamps[-1])
     with ProcessGraph(tmp_path / "logs") as graph:
-        node = start(graph, body_model, **live)
+        # 32 samples (~5x the generation time): afresh windows at live.yaml's 4 samples can be
+        # generated as fast as the burst arrives (CI once superseded none), so nothing gave way
+        node = start(graph, body_model, **{**live, "num_samples": 32})
         assert probe.wait_for_subscribers(), node.log()
         for head in inputs.heads:
             heads.publish(head)
             probe.spin_for(0.002)
         probe.spin_for(0.5)  # every head pose is in before the burst
-        for window in burst:
+        # the first alone, so that the rest come while it is generated: sent all at once, the
+        # newest may replace the others before any is taken, which leaves nothing to count
+        windows.publish(burst[0])
+        probe.spin_for(0.01)
+        for window in burst[1:]:
             windows.publish(window)
         assert probe.spin_until(
             lambda: any(stamp_ns(b.header.stamp) == last for b in bodies), 30
