@@ -204,6 +204,8 @@ def bench(model: Path, bags: list[Path], blends: list[int], stride: int, head_ra
 
 def _options(a: argparse.Namespace) -> dict:
     out: dict = {"guidance": a.guidance} if a.guidance else {}
+    if a.samples:
+        out["samples"] = a.samples
     return {**out, "coupled_sampling": True} if a.coupled else out
 
 
@@ -227,6 +229,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--guidance", default=None, help="the generator's guidance (default: its own)")
     p.add_argument("--coupled", action="store_true",
                    help="coupled sampling (the body generator's coupled_sampling)")
+    p.add_argument("--samples", type=int, default=None,
+                   help="samples averaged (default: the model's)")  # fmt: skip
     p.add_argument("--out", type=Path, default=None, help="also write the JSON here")
     a = p.parse_args(argv)
     model = a.model or find_resource("models/body_generator")

@@ -16,6 +16,8 @@
 4. Continuity: consecutive windows of one take (--continuity-shift frames apart: the file's
    stride) generated afresh and with the previous window's context; how far they disagree on the
    frames they share.
+5. The live graph's generator (config/live.yaml's options) for each --live-samples: latency of a
+   live window (newest two frames) and the accuracy of whole windows.
 Prints the tables, then one JSON line (also written to --out).
 """
 
@@ -31,7 +33,8 @@ from pathlib import Path
 import numpy as np
 
 from dsposer_ros.evaluation import body_metrics as metrics
-from dsposer_ros.inference.body_generator import load_body_generator
+from dsposer_ros.evaluation.body_live import live_settings
+from dsposer_ros.inference.body_generator import generator_options, load_body_generator
 from dsposer_ros.inference.imputer import ImputedHands
 
 KEYS = ("head", "mean", "aleatoric", "epistemic", "visible", "offsets", "joints")
@@ -135,6 +138,8 @@ def main(argv: list[str] | None = None) -> int:
     )  # fmt: skip
     p.add_argument("--table-runs", type=int, default=40, help="latency runs per table row")
     p.add_argument("--continuity-shift", type=int, default=20, help="the file's window stride")
+    p.add_argument("--live-samples", type=int, nargs="*", default=[4, 8, 16],
+                   help="samples of the live.yaml generator rows; none: no rows")  # fmt: skip
     p.add_argument("--out", type=Path, default=Path("bench_generator.json"))
     args = p.parse_args(argv)
     data = load_val(args.data, args.windows)
@@ -181,6 +186,17 @@ def main(argv: list[str] | None = None) -> int:
     report["guidance_table"] = guidance_rows
     report["continuity"] = continuity(gen, args.data, args.continuity_shift)
     print(f"continuity: {report['continuity']}")
+    live = generator_options(live_settings())
+    report["live_options"], report["live_table"] = live, []
+    for samples in args.live_samples:
+        g = load_body_generator(args.model, threads=args.threads, **{**live, "samples": samples})
+        row = {"samples": samples, **accuracy(g, data),
+               "live_latency": latency(g, data, args.runs, args.warmup, newest=2)}  # fmt: skip
+        report["live_table"].append(row)
+        lat = row["live_latency"]
+        print(f"live.yaml {live}, {samples} samples: MPJPE {row['mpjpe_cm']:.2f}, "
+              f"jitter {row['jitter']:.2f}, p50 {lat['p50_ms']:.1f} / p99 "
+              f"{lat['p99_ms']:.1f} ms")  # fmt: skip
     line = json.dumps(report)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(line + "\n")

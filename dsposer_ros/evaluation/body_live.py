@@ -43,12 +43,21 @@ from dsposer_ros.signals.one_euro import NODE_DERIVATIVE_CUTOFF_HZ, OneEuroFilte
 
 LIVE_ROWS: Final = ("dsposer_live", "regression_live")
 ALL_LIVE_ROWS: Final = (*LIVE_ROWS, "dsposer_live_chained", "dsposer_live_afresh",
-                        "dsposer_live_coupled")  # fmt: skip
+                        "dsposer_live_coupled", "dsposer_live_coupled8",
+                        "dsposer_live_coupled16")  # fmt: skip
 
 
 def _live_params(path: Path | None = None) -> dict[str, Any]:
     path = path or find_resource("config/live.yaml")
     return yaml.safe_load(path.read_text())["body_generator"]["ros__parameters"]
+
+
+def live_settings() -> dict[str, Any]:
+    """The body generator's settings in live mode: config/body_generator.yaml under live.yaml."""
+    base = yaml.safe_load(find_resource("config/body_generator.yaml").read_text())
+    params = dict(base["/**"]["ros__parameters"])
+    params.update(_live_params())
+    return params
 
 
 def live_smoothing(path: Path | None = None) -> tuple[float, float, float] | None:
@@ -67,9 +76,11 @@ def live_smoothing(path: Path | None = None) -> tuple[float, float, float] | Non
 def live_generation(path: Path | None = None) -> tuple[bool, dict[str, Any]]:
     """How config/live.yaml has the body generator make its windows: whether each is given the
     previous one's codes (chain_context) and the generator attributes it sets (guidance,
-    coupled_sampling; the model's own where the file leaves them empty or off)."""
+    coupled_sampling, samples; the model's own where the file leaves them empty, off or 0)."""
     params = _live_params(path)
     settings: dict[str, Any] = {}
+    if int(params.get("num_samples", 0) or 0) > 0:
+        settings["samples"] = int(params["num_samples"])
     if params.get("guidance"):
         settings["guidance"] = str(params["guidance"])
     if params.get("coupled_sampling"):
@@ -85,6 +96,9 @@ ROW_SETTINGS: Final = {
     "dsposer_live_chained": (True, {}),
     "dsposer_live_afresh": (False, {}),
     "dsposer_live_coupled": (False, {"guidance": "mean", "coupled_sampling": True}),
+    # the same with more samples: they share the denoiser run, only their decoding costs
+    **{f"dsposer_live_coupled{n}": (False, {"guidance": "mean", "coupled_sampling": True,
+                                            "samples": n}) for n in (8, 16)},
 }
 _FIELDS: Final = ("mean", "aleatoric", "epistemic", "observed")
 

@@ -5,7 +5,8 @@ After a gap the imputer's window starts afresh and publishes nothing until `min_
 exist, so the first head poses of every take wait for their body: (min_frames - 1) frames of bag
 time plus the compute. A smaller `min_frames` answers them at once, from a window of a frame or
 a few. This runs the nodes' code (SlidingWindow, the committed imputer, BodyStream with
-config/live.yaml's settings: stride 1, carry-ahead, smoothing) on bundled test bags, once per
+config/live.yaml's settings: stride 1, carry-ahead, smoothing, how windows are generated) on
+bundled test bags, once per
 `min_frames`, and reports per bag and by frames since the start: MPJPE against
 /ground_truth/body and the bag time each head pose waited for its body (the compute comes on
 top: `dsposer bench-graph`). Starts: each take's own (a gap in the bag) plus, with --every N, a
@@ -22,24 +23,19 @@ from collections import Counter
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from dsposer_ros.evaluation.bench_body_stream import StreamInputs, parse_smoothing, stream_inputs
-from dsposer_ros.inference.body_generator import default_offsets, load_body_generator
+from dsposer_ros.evaluation.body_live import live_settings
+from dsposer_ros.inference.body_generator import (
+    default_offsets,
+    generator_options,
+    load_with_options,
+)
 from dsposer_ros.inference.body_stream import BodyStream
 from dsposer_ros.resources import find_resource
 
 BUCKETS = ((0, 5), (5, 10), (10, 20), (20, 10**9))  # frames since the start: [lo, hi)
 MAX_GAP_S = 0.5  # config/imputation.yaml
-
-
-def live_settings() -> dict:
-    """The body generator's settings in live mode: config/body_generator.yaml under live.yaml."""
-    base = yaml.safe_load(find_resource("config/body_generator.yaml").read_text())
-    live = yaml.safe_load(find_resource("config/live.yaml").read_text())
-    params = dict(base["/**"]["ros__parameters"])
-    params.update(live["body_generator"]["ros__parameters"])
-    return params
 
 
 def start_index(inputs: StreamInputs, restarts: set[int]) -> dict[int, int]:
@@ -86,7 +82,7 @@ def _run(generator, inputs: StreamInputs, since: dict[int, int], settings: dict,
     stream = BodyStream(
         generator, default_offsets(generator.meta), blend_frames=settings["blend_frames"],
         rng=np.random.default_rng(seed), carry_ahead=settings["carry_ahead"],
-        smoothing=parse_smoothing(smoothing),
+        smoothing=parse_smoothing(smoothing), chain_context=settings["chain_context"],
     )  # fmt: skip
     for i, head in enumerate(inputs.heads):
         events = [stream.add_head(head)]
@@ -138,8 +134,8 @@ def main(argv: list[str] | None = None) -> int:
     a = p.parse_args(argv)
     bags = a.bag or [find_resource(f"bags/{n}")
                      for n in ("bandai_demo_hands", "bandai_test_walk", "bandai_test_wave")]
-    generator = load_body_generator(a.model or find_resource("models/body_generator"),
-                                    threads=a.threads)  # fmt: skip
+    generator, _ = load_with_options(a.model or find_resource("models/body_generator"),
+                                     a.threads, generator_options(live_settings()))  # fmt: skip
     started = time.monotonic()
     report = {"benchmark": "take_start", "every": a.every, "seeds": a.seeds,
               "bags": [b.name for b in bags],

@@ -22,6 +22,7 @@ of each window, which is all a live stream publishes (see assemble_bodies).
 from __future__ import annotations
 
 import json
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Final, Protocol
@@ -134,3 +135,31 @@ def load_body_generator(path: str | Path, threads: int = 2, **options: Any) -> B
 
         return RegressionBodyGenerator(path, meta, threads=threads, **options)
     raise ModelError(f"{path}: unknown generator kind {kind!r} (expected diffusion or regression)")
+
+
+# The body generator node's parameters that are generator options, and the option each sets.
+NODE_OPTIONS: Final = {
+    "num_samples": "samples", "steps": "steps", "guidance": "guidance",
+    "uncertainty": "uncertainty", "revise_frames": "revise_frames",
+    "coupled_sampling": "coupled_sampling",
+}  # fmt: skip
+
+
+def generator_options(params: dict[str, Any]) -> dict[str, Any]:
+    """The generator options set by the node's parameters (config/*.yaml); 0, "" and false
+    leave the model's own."""
+    return {opt: params[name] for name, opt in NODE_OPTIONS.items() if params.get(name)}
+
+
+def load_with_options(path: Path, threads: int, options: dict[str, Any]) -> tuple[Any, list[str]]:
+    """load_body_generator with the options its backend takes; -> (generator, options ignored)."""
+    options, ignored = dict(options), []
+    while True:
+        try:
+            return load_body_generator(path, threads=threads, **options), ignored
+        except TypeError as err:
+            match = re.search(r"unexpected keyword argument '(\w+)'", str(err))
+            if match is None or match.group(1) not in options:
+                raise
+            ignored.append(match.group(1))
+            options.pop(match.group(1))

@@ -7,8 +7,10 @@
 Per call: the conditions of the B windows are built S times (inference.body_condition, the
 guidance mode and uncertainty type chosen; "sample" and "dropout" draw anew for each sample), the
 S x B code sequences are denoised together from all-[MASK] in `steps` steps of the mask-and-replace
-sampler (inference.discrete_diffusion), one denoiser run per step, decoded by the VQ-VAE's decoder
-graph and assembled (inference.body_generator.assemble_bodies: mean rotations, FK, spread).
+sampler (inference.discrete_diffusion), one denoiser run per step (samples whose inputs are equal
+share one), decoded by the VQ-VAE's decoder graph (only the codes the newest frames depend on, when
+only those are asked for) and assembled (inference.body_generator.assemble_bodies: mean
+rotations, FK, spread).
 
 Continuity: the returned context holds every sample's codes. Given it back with shift = frames the
 window moved, the first T - shift frames keep those codes (fixed, clean) and only the new frames
@@ -18,6 +20,7 @@ are generated, so consecutive windows agree on the frames they share.
 from __future__ import annotations
 
 import hashlib
+import json
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -58,6 +61,18 @@ def _verified(path: Path, sha256: str | None) -> Path:
     if sha256 and hashlib.sha256(path.read_bytes()).hexdigest() != sha256:
         raise ModelError(f"{path}: sha256 does not match the generator's JSON (other export)")
     return path
+
+
+def _decoder_reach(vqvae: Path, decoder: Any) -> int | None:
+    """Earlier codes a decoded frame depends on, where the decoder takes any length (else None:
+    decode whole windows). From the VQ-VAE's JSON (training.body_vqvae.decoder_reach)."""
+    if not isinstance(decoder.get_inputs()[0].shape[1], str):
+        return None  # exported with the time axis fixed at the window
+    try:
+        reach = json.loads((vqvae / "body_vqvae.json").read_text())["decoder_reach_frames"]
+    except (OSError, ValueError, KeyError):
+        return None
+    return int(reach) if reach is not None else None
 
 
 class DiffusionBodyGenerator:
@@ -116,6 +131,7 @@ class DiffusionBodyGenerator:
             raise ModelError(f"steps and samples must be >= 1, got {self.steps}, {self.samples}")
         self.denoiser = _session(denoiser, threads, provider, on_note)
         self.decoder = _session(decoder, threads, provider, None)  # one note is enough
+        self.decoder_reach = _decoder_reach(path / vq["path"], self.decoder)
 
     def conditions(
         self,
@@ -174,19 +190,31 @@ class DiffusionBodyGenerator:
         if cond.shape != (n, self.window, COND_DIM):
             raise ModelError(f"conditions {cond.shape} do not fit the window")
 
+        # Samples that share their conditions (mean or head-only guidance) share the first
+        # step's input too (all [MASK]): one denoiser run per window instead of one per sample
+        # (then more samples cost only their decoding; the model card's latency table).
+        s = self.samples
+        same_cond = s > 1 and bool((cond.reshape(s, b, -1) == cond[:b].reshape(1, b, -1)).all())
+
         def denoise(tokens: np.ndarray, step: np.ndarray) -> np.ndarray:
-            feed = {"tokens": tokens, "step": step, "cond": cond}
+            feed = {"tokens": tokens, "step": step, "cond": cond[: len(tokens)]}
             return self.denoiser.run(None, feed)[0]
 
         fixed, keep = self._fixed(context, shift, n)
         quantiles = None
         if self.coupled_sampling:  # rows are sample-major: row r is sample r // b
             quantiles = (np.arange(n) // b + 0.5) / self.samples
+        groups = s if same_cond and not keep else 1
         codes = generate_codes(
-            denoise, self.schedule, (n, self.window), self.steps, rng, fixed, keep, quantiles
+            denoise, self.schedule, (n, self.window), self.steps, rng, fixed, keep, quantiles,
+            groups,
         )
-        body = self.decoder.run(None, {"codes": codes})[0]
-        body = body.reshape(self.samples, b, self.window, -1)
+        decode = codes
+        if newest is not None and self.decoder_reach is not None:
+            # the newest frames need only their codes and decoder_reach before them
+            decode = codes[:, -min(self.window, max(1, int(newest)) + self.decoder_reach) :]
+        body = self.decoder.run(None, {"codes": decode})[0]
+        body = body.reshape(self.samples, b, decode.shape[1], -1)
         offsets = self.offsets_m if offsets_m is None else np.asarray(offsets_m, np.float64)
         offsets = np.broadcast_to(offsets, (b, *self.offsets_m.shape))
         ctx = DiffusionContext(codes.reshape(self.samples, b, self.window))

@@ -125,7 +125,10 @@ def step_sequence(num_steps: int, inference_steps: int) -> list[int]:
 
 
 def sample_categorical(
-    probs: np.ndarray, rng: np.random.Generator, quantiles: np.ndarray | None = None
+    probs: np.ndarray,
+    rng: np.random.Generator,
+    quantiles: np.ndarray | None = None,
+    groups: int = 1,
 ) -> np.ndarray:
     """One index per row of probs (..., C) (inverse CDF on one uniform per row).
 
@@ -133,14 +136,19 @@ def sample_categorical(
     draw still has the distribution's law when the quantile is uniform, but draws at one quantile
     agree wherever their distributions do: a frame whose code distribution barely changes keeps
     its code from frame to frame and window to window, where fresh uniforms flicker.
+
+    groups G: draw from each of the N distributions G times (group-major, (G * N, ...) out, as if
+    probs were tiled G times; quantiles then (G * N,)), with the cumulative sums taken once.
     """
     cdf = np.cumsum(probs, axis=-1)
+    n = probs.shape[0]
     if quantiles is None:
-        u = rng.uniform(size=(*probs.shape[:-1], 1))
+        u = rng.uniform(size=(groups * n, *probs.shape[1:-1], 1))
     else:
         u = np.asarray(quantiles, np.float64).reshape(-1, *([1] * (probs.ndim - 1)))
-    u = u * cdf[..., -1:]
-    return np.minimum((cdf < u).sum(axis=-1), probs.shape[-1] - 1).astype(np.int64)
+    u = u.reshape(groups, n, *u.shape[1:]) * cdf[None, ..., -1:]
+    idx = np.minimum((cdf[None] < u).sum(axis=-1), probs.shape[-1] - 1)
+    return idx.reshape(groups * n, *probs.shape[1:-1]).astype(np.int64)
 
 
 def generate_codes(
@@ -152,26 +160,32 @@ def generate_codes(
     fixed: np.ndarray | None = None,
     fixed_count: int = 0,
     quantiles: np.ndarray | None = None,
+    groups: int = 1,
 ) -> np.ndarray:
     """Codes (N, T) denoised from all-[MASK] in inference_steps steps (reverse of Eq. 9).
 
     fixed (N, fixed_count): codes of the first fixed_count frames, kept as they are (clean) at
     every step, so the new frames are generated to continue them. quantiles (N,): draw every
     token of row n at that quantile of its distribution instead of at a fresh uniform (coupled
-    sampling, see sample_categorical).
+    sampling, see sample_categorical). groups G (no fixed codes): the N rows are G groups of
+    N / G whose denoiser inputs are equal (samples with the same conditions), so the first step
+    runs the denoiser on N / G rows only (denoise then gets N / G rows) and draws G times.
     """
-    tokens = np.full(shape, schedule.mask_token, dtype=np.int64)
+    if groups > 1 and (fixed_count or shape[0] % groups):
+        raise ValueError("groups need no fixed codes and a row count they divide")
+    tokens = np.full((shape[0] // groups, shape[1]), schedule.mask_token, dtype=np.int64)
     if fixed_count:
         tokens[:, :fixed_count] = fixed[:, :fixed_count]
     seq = step_sequence(schedule.num_steps, inference_steps)
     for t, s in itertools.pairwise(seq):
-        step = np.full(shape[0], t, dtype=np.int64)
+        g = groups if tokens.shape[0] < shape[0] else 1  # the draws differ after the first
+        step = np.full(tokens.shape[0], t, dtype=np.int64)
         log_p0 = denoise(tokens, step)
         if s == 0:  # the last move: z0 itself from the network's distribution
             p = np.exp(log_p0 - log_p0.max(axis=-1, keepdims=True))
-            nxt = sample_categorical(p, rng, quantiles)
+            nxt = sample_categorical(p, rng, quantiles, g)
         else:
-            nxt = sample_categorical(schedule.posterior(log_p0, tokens, s, t), rng, quantiles)
+            nxt = sample_categorical(schedule.posterior(log_p0, tokens, s, t), rng, quantiles, g)
         if fixed_count:
             nxt[:, :fixed_count] = fixed[:, :fixed_count]
         tokens = nxt

@@ -12,7 +12,6 @@ input is dropped and reported, never fatal.
 
 from __future__ import annotations
 
-import re
 import sys
 import time
 from pathlib import Path
@@ -28,7 +27,11 @@ from tf2_msgs.msg import TFMessage
 from visualization_msgs.msg import MarkerArray
 
 from dsposer_ros.errors import DsposerError, InvalidInputError
-from dsposer_ros.inference.body_generator import default_offsets, load_body_generator
+from dsposer_ros.inference.body_generator import (
+    default_offsets,
+    generator_options,
+    load_with_options,
+)
 from dsposer_ros.inference.body_stream import Body, BodyEvents, BodyStream, HeadPose, ImputedWindow
 from dsposer_ros.inference.imputer import ImputedHands
 from dsposer_ros.metering import LatencyWindow, format_percentiles
@@ -43,20 +46,6 @@ from dsposer_ros.ros.qos import chain_qos, sensor_qos
 from dsposer_ros.signals.one_euro import OneEuroFilter
 
 STATS_WINDOW_S = 30.0
-
-
-def load_with_options(path: Path, threads: int, options: dict[str, Any]) -> tuple[Any, list[str]]:
-    """load_body_generator with the options its backend takes; -> (generator, options ignored)."""
-    options, ignored = dict(options), []
-    while True:
-        try:
-            return load_body_generator(path, threads=threads, **options), ignored
-        except TypeError as err:
-            match = re.search(r"unexpected keyword argument '(\w+)'", str(err))
-            if match is None or match.group(1) not in options:
-                raise
-            ignored.append(match.group(1))
-            options.pop(match.group(1))
 
 
 class BodyGeneratorNode(AutostartLifecycleNode):
@@ -182,12 +171,11 @@ class BodyGeneratorNode(AutostartLifecycleNode):
     # -- lifecycle -------------------------------------------------------------------------
 
     def _options(self) -> dict[str, Any]:
-        chosen = {
-            "samples": self.num_samples, "steps": self.steps, "guidance": self.guidance,
+        options = generator_options({
+            "num_samples": self.num_samples, "steps": self.steps, "guidance": self.guidance,
             "uncertainty": self.uncertainty, "revise_frames": self.revise_frames,
             "coupled_sampling": self.coupled_sampling,
-        }  # fmt: skip
-        options: dict[str, Any] = {k: v for k, v in chosen.items() if v}
+        })  # fmt: skip
         if self.execution_provider.strip().lower() != "cpu":
             options["provider"] = self.execution_provider
             options["on_note"] = self._provider_note

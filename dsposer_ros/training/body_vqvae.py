@@ -151,6 +151,20 @@ class Decoder(nn.Module):
         return self.net(z)
 
 
+def decoder_reach(cfg: VQVAEConfig) -> int | None:
+    """How many earlier codes a decoded frame depends on (stride 1; None otherwise).
+
+    Every layer is a zero-padded convolution over time, so decoding a window's last n + reach
+    codes gives its newest n frames exactly: a live stream publishes one or two frames of forty
+    and needs only those. Kernel 3 with dilation d reaches d frames back; the Decoder above has
+    one such layer in front, a residual stack and a convolution per stage, and two at the end.
+    """
+    if cfg.stride != 1:
+        return None
+    stack = sum(cfg.dilation_growth**i for i in range(cfg.depth))
+    return 1 + cfg.stages * (stack + 1) + 2
+
+
 class EMAQuantiser(nn.Module):
     """Nearest-code quantiser with EMA codebook updates and dead-code reset (see module doc)."""
 

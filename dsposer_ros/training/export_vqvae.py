@@ -11,6 +11,9 @@ Both graphs hold the normalisation and the codebook, so they take and give raw b
 Graph I/O (B dynamic, T = window, T' = tokens = T for the paper's stride 1):
     body_encoder: body (B, T, 132) float32 -> codes (B, T') int64
     body_decoder: codes (B, T') int64 -> body (B, T, 132) float32
+At stride 1 the decoder's time axis is dynamic too and the JSON's decoder_reach_frames says how
+many earlier codes a frame depends on, so a live stream decodes only a window's newest frames
+(training.body_vqvae.decoder_reach).
 """
 
 from __future__ import annotations
@@ -25,7 +28,7 @@ import torch
 from torch import Tensor, nn
 
 from dsposer_ros.data.body_repr import BODY_DIM
-from dsposer_ros.training.body_vqvae import BodyVQVAE, VQVAEConfig
+from dsposer_ros.training.body_vqvae import BodyVQVAE, VQVAEConfig, decoder_reach
 
 FORMAT_VERSION = 1
 ENCODER_NAME = "body_encoder.onnx"
@@ -81,13 +84,14 @@ def export_onnx(model: BodyVQVAE, out_dir: Path, opset: int = 17) -> tuple[Path,
         dynamic_axes={"body": {0: "batch"}, "codes": {0: "batch"}},
         **common,
     )
+    dec_axes = {0: "batch", 1: "time"} if decoder_reach(cfg) is not None else {0: "batch"}
     torch.onnx.export(
         _Decoder(model),
         (codes,),
         str(dec),
         input_names=["codes"],
         output_names=["body"],
-        dynamic_axes={"codes": {0: "batch"}, "body": {0: "batch"}},
+        dynamic_axes={"codes": dec_axes, "body": dec_axes},
         **common,
     )
     return enc, dec
@@ -141,6 +145,7 @@ def metadata(model: BodyVQVAE, ckpt: dict, enc: Path, dec: Path, extra: dict | N
         "window": cfg.window,
         "tokens": cfg.tokens,
         "codebook_size": cfg.codebook_size,
+        "decoder_reach_frames": decoder_reach(cfg),
         "fps": 30.0,
         "body_dim": BODY_DIM,
         "body_layout": BODY_LAYOUT,

@@ -20,7 +20,8 @@ def test_bench_prints_and_writes_one_json_line(
     out = tmp_path / "bench.json"
     main(["--model", str(MODEL), "--data", str(data), "--threads", "1", "--runs", "3",
           "--warmup", "1", "--table-runs", "2", "--steps", "1", "2", "--samples", "2",
-          "--guidance", "dropout:total", "head_only", "--out", str(out)])  # fmt: skip
+          "--guidance", "dropout:total", "head_only", "--live-samples", "2", "3",
+          "--out", str(out)])  # fmt: skip
     last = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert last == json.loads(out.read_text())
     assert [(r["steps"], r["samples"]) for r in last["steps_table"]] == [(1, 2), (2, 2)]
@@ -28,3 +29,7 @@ def test_bench_prints_and_writes_one_json_line(
     assert last["default_latency"]["p50_ms"] > 0 and last["default_accuracy"]["jitter"] > 0
     assert last["default_latency_live"]["runs"] == last["default_latency"]["runs"]
     assert last["continuity"] is None  # synthetic windows are not consecutive
+    # config/live.yaml's generator, at each sample count asked for
+    assert last["live_options"]["coupled_sampling"] is True
+    assert [r["samples"] for r in last["live_table"]] == [2, 3]
+    assert all(r["live_latency"]["p50_ms"] > 0 and r["mpjpe_cm"] > 0 for r in last["live_table"])

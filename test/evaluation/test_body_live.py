@@ -146,6 +146,8 @@ def test_dsposer_live_generates_as_config_live_yaml_says(tmp_path: Path) -> None
     other.write_text("body_generator:\n  ros__parameters:\n    chain_context: false\n"
                      "    guidance: dropout\n    coupled_sampling: true\n")  # fmt: skip
     assert live_generation(other) == (False, {"guidance": "dropout", "coupled_sampling": True})
+    other.write_text("body_generator:\n  ros__parameters:\n    num_samples: 16\n")
+    assert live_generation(other) == (True, {"samples": 16})  # 0 would leave the model's own
 
 
 def test_sequences_must_come_longest_first() -> None:

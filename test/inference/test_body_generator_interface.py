@@ -1,4 +1,5 @@
-"""assemble_bodies: body-vector samples back to world skeletons, the spread of the samples."""
+"""assemble_bodies: body-vector samples back to world skeletons, the spread of the samples; the
+node's parameters as generator options, loaded with what the backend takes."""
 
 from __future__ import annotations
 
@@ -13,7 +14,9 @@ from dsposer_ros.inference.body_generator import (
     GENERATOR_JSON,
     assemble_bodies,
     default_offsets,
+    generator_options,
     load_body_generator,
+    load_with_options,
 )
 from dsposer_ros.training.body_data import synthetic_takes
 
@@ -59,3 +62,17 @@ def test_bad_inputs_are_model_errors(tmp_path) -> None:
     (tmp_path / GENERATOR_JSON).write_text(json.dumps({"kind": "guess"}))
     with pytest.raises(ModelError, match="unknown generator kind"):
         load_body_generator(tmp_path)
+
+
+def test_node_parameters_become_the_options_their_backend_takes() -> None:
+    params = {"num_samples": 16, "steps": 0, "guidance": "mean", "uncertainty": "",
+              "revise_frames": 0, "coupled_sampling": True, "blend_frames": 5}  # fmt: skip
+    options = generator_options(params)
+    assert options == {"samples": 16, "guidance": "mean", "coupled_sampling": True}
+    from pathlib import Path
+
+    models = Path(__file__).resolve().parents[2] / "models"
+    gen, ignored = load_with_options(models / "body_generator", 1, options)
+    assert (gen.samples, gen.guidance, gen.coupled_sampling) == (16, "mean", True) and not ignored
+    reg, ignored = load_with_options(models / "body_regressor", 1, options)
+    assert reg.kind == "regression" and sorted(ignored) == ["coupled_sampling", "samples"]

@@ -13,6 +13,7 @@ from dsposer_ros import skeleton
 from dsposer_ros.errors import ModelError
 from dsposer_ros.inference.body_generator import load_body_generator
 from dsposer_ros.inference.diffusion_generator import DiffusionBodyGenerator, DiffusionContext
+from dsposer_ros.inference.discrete_diffusion import generate_codes
 from dsposer_ros.inference.imputer import ImputedHands
 from dsposer_ros.training.synthetic import make_windows
 
@@ -126,3 +127,52 @@ def test_head_only_ignores_the_hands_and_repeats(gen: DiffusionBodyGenerator) ->
     c = gen.generate(head, far, None, np.random.default_rng(0), guidance="head_only")
     assert np.array_equal(c.joints_m, a.joints_m)  # no hand reaches the model
     assert gen.guidance != "head_only"  # the configured mode is unchanged
+
+
+class _CountingSession:
+    """Wraps an onnxruntime session and records the batch of every run."""
+
+    def __init__(self, session) -> None:
+        self.session, self.batches = session, []
+
+    def get_inputs(self):
+        return self.session.get_inputs()
+
+    def run(self, names, feed):
+        self.batches.append(next(iter(feed.values())).shape)
+        return self.session.run(names, feed)
+
+
+def test_samples_with_equal_inputs_share_one_denoiser_run() -> None:
+    head, imputed = _inputs()
+    g = load_body_generator(MODEL, threads=1, samples=4, guidance="mean", coupled_sampling=True)
+    raw, g.denoiser = g.denoiser, _CountingSession(g.denoiser)
+    shared = g.generate(head, imputed, None, np.random.default_rng(0))
+    assert [s[0] for s in g.denoiser.batches] == [B]  # one window's worth, not 4 x B
+    # the same codes as a denoiser run for every sample
+    cond = g.conditions(head, imputed, np.random.default_rng(0))
+    every = generate_codes(
+        lambda tokens, step: raw.run(None, {"tokens": tokens, "step": step, "cond": cond})[0],
+        g.schedule, (4 * B, T), 1, np.random.default_rng(0),
+        quantiles=(np.arange(4 * B) // B + 0.5) / 4,
+    )  # fmt: skip
+    assert np.array_equal(shared.context.codes.reshape(4 * B, T), every)
+    # conditions drawn per sample ("sample" guidance) or codes kept per sample: a run for all
+    g.guidance, g.denoiser.batches = "sample", []
+    g.generate(head, imputed, None, np.random.default_rng(0))
+    g.guidance = "mean"
+    g.generate(head, imputed, None, np.random.default_rng(0), shared.context, shift=1)
+    assert [s[0] for s in g.denoiser.batches] == [4 * B, 4 * B]
+
+
+def test_the_newest_frames_are_decoded_from_the_codes_they_depend_on() -> None:
+    g = load_body_generator(MODEL, threads=1, samples=3, guidance="mean", coupled_sampling=True)
+    assert g.decoder_reach == 13  # models/body_vqvae/body_vqvae.json
+    head, imputed = _inputs()
+    whole = g.generate(head, imputed, None, np.random.default_rng(0))
+    g.decoder = _CountingSession(g.decoder)
+    for n in (1, 2, 5):
+        newest = g.generate(head, imputed, None, np.random.default_rng(0), newest=n)
+        assert g.decoder.batches[-1] == (3 * B, n + 13)
+        np.testing.assert_allclose(newest.joints_m, whole.joints_m[:, -n:], atol=1e-5)
+        np.testing.assert_allclose(newest.position_std_m, whole.position_std_m[:, -n:], atol=1e-5)

@@ -142,3 +142,33 @@ def test_generate_codes_keeps_fixed_frames_and_follows_a_sure_denoiser(
     fixed = np.array([[5, 5, 5, 0, 0, 0, 0, 0]])
     out = generate_codes(denoise, schedule, target.shape, 3, rng, fixed, 3)
     assert np.array_equal(out[:, :3], fixed[:, :3]) and np.array_equal(out[:, 3:], target[:, 3:])
+
+
+@pytest.mark.parametrize("steps", [1, 3])
+@pytest.mark.parametrize("coupled", [False, True])
+def test_groups_of_equal_inputs_draw_as_the_tiled_rows_do(
+    schedule: MaskReplaceSchedule, steps: int, coupled: bool
+) -> None:
+    # 3 samples of 2 windows whose denoiser inputs are equal: the first step runs on 2 rows and
+    # the codes equal those of every row denoised (the same draws from the same generator)
+    logits = np.random.default_rng(1).normal(size=(2, 8, K)) * 2
+
+    def denoise(tokens: np.ndarray, step: np.ndarray) -> np.ndarray:
+        rows.append(len(tokens))
+        # depends on the tokens too, so later steps see the diverged draws
+        base = np.tile(logits, (len(tokens) // 2, 1, 1))
+        return base + 0.3 * (tokens[..., None] == np.arange(K))
+
+    quantiles = (np.arange(6) // 2 + 0.5) / 3 if coupled else None
+    rows: list[int] = []
+    tiled = generate_codes(denoise, schedule, (6, 8), steps, np.random.default_rng(4),
+                           quantiles=quantiles)  # fmt: skip
+    assert rows == [6] * steps
+    rows = []
+    grouped = generate_codes(denoise, schedule, (6, 8), steps, np.random.default_rng(4),
+                             quantiles=quantiles, groups=3)  # fmt: skip
+    assert rows == [2] + [6] * (steps - 1)
+    assert np.array_equal(grouped, tiled)
+    with pytest.raises(ValueError):
+        generate_codes(denoise, schedule, (6, 8), 1, np.random.default_rng(4),
+                       fixed=np.zeros((6, 8), np.int64), fixed_count=2, groups=3)  # fmt: skip

@@ -1,5 +1,6 @@
 """The body VQ-VAE: torch FK agrees with numpy, the quantiser snaps to its codebook and keeps
-codes alive, the model round-trips shapes and its losses vanish on a perfect reconstruction."""
+codes alive, the model round-trips shapes and its losses vanish on a perfect reconstruction; a
+decoded frame depends on exactly decoder_reach earlier codes."""
 
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ from dsposer_ros.training.body_vqvae import (
     EMAQuantiser,
     LossWeights,
     VQVAEConfig,
+    decoder_reach,
     forward_kinematics,
     reconstruction_losses,
 )
@@ -85,3 +87,26 @@ def test_model_shapes_encode_decode() -> None:
     torch.testing.assert_close(model.decode(codes), rec_eval)
     down = BodyVQVAE(VQVAEConfig(width=16, code_dim=8, codebook_size=16, depth=1, stride=2))
     assert down.encode(body).shape == (2, 10) and down.decode(down.encode(body)).shape == body.shape
+
+
+def test_a_decoded_frame_reaches_back_exactly_decoder_reach_codes() -> None:
+    for depth, growth in ((2, 3), (1, 2), (3, 2)):
+        cfg = VQVAEConfig(
+            width=32, code_dim=4, codebook_size=8, depth=depth, dilation_growth=growth
+        )
+        torch.manual_seed(depth)
+        model = BodyVQVAE(cfg).eval()
+        model.quantiser.codebook.copy_(torch.randn(8, 4))  # it starts at zero (EMA-filled)
+        reach = decoder_reach(cfg)
+        codes = torch.randint(0, 8, (1, 40))
+        with torch.no_grad():
+            last = model.decode(codes)[0, -1]
+            for back, changes in ((reach, True), (reach + 1, False)):
+                moved = codes.clone()
+                moved[0, -1 - back] = (moved[0, -1 - back] + 1) % 8
+                assert changes == (not torch.equal(model.decode(moved)[0, -1], last)), back
+            # so the last n + reach codes decode the newest n frames as the whole window does
+            torch.testing.assert_close(
+                model.decode(codes[:, -(3 + reach) :])[0, -3:], model.decode(codes)[0, -3:]
+            )
+    assert decoder_reach(VQVAEConfig(stride=2)) is None

@@ -73,6 +73,15 @@ def test_export_parity_and_onnx_codec(tmp_path: Path) -> None:
         p.key: p.value for p in onnx.load(str(tmp_path / "m" / "body_decoder.onnx")).metadata_props
     }
     assert json.loads(props[export_vqvae.METADATA_KEY])["model_config"]["codebook_size"] == 16
+    import onnxruntime as ort
+
+    reach = meta["decoder_reach_frames"]
+    assert reach == 1 + 2 * (1 + 1) + 2  # depth 1: one residual block of dilation 1 per stage
+    dec = ort.InferenceSession(str(tmp_path / "m" / "body_decoder.onnx"))
+    tail = dec.run(None, {"codes": np.arange(40, dtype=np.int64)[None, -(2 + reach) :] % 16})[0]
+    whole = dec.run(None, {"codes": np.arange(40, dtype=np.int64)[None] % 16})[0]
+    assert tail.shape == (1, 2 + reach, 132)  # the time axis is dynamic
+    np.testing.assert_allclose(tail[:, -2:], whole[:, -2:], atol=1e-5)
     model, _ = export_vqvae.load_checkpoint(tmp_path / "run" / "ckpt.pt")
     takes = synthetic_takes(3, 40, seed=9)
     joints = np.stack([t[1] for t in takes])
