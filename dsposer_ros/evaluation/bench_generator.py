@@ -194,7 +194,7 @@ def main(argv: list[str] | None = None) -> int:
                "live_latency": latency(g, data, args.runs, args.warmup, newest=2)}  # fmt: skip
         report["live_table"].append(row)
         lat = row["live_latency"]
-        print(f"live.yaml {live}, {samples} samples: MPJPE {row['mpjpe_cm']:.2f}, "
+        print(f"live.yaml {live}, here {samples} samples: MPJPE {row['mpjpe_cm']:.2f}, "
               f"jitter {row['jitter']:.2f}, p50 {lat['p50_ms']:.1f} / p99 "
               f"{lat['p99_ms']:.1f} ms")  # fmt: skip
     line = json.dumps(report)
