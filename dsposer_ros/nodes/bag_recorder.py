@@ -152,10 +152,13 @@ class BagRecorder(Node):
             self.diagnostics.received(topic)
             guarded(topic, data, info)
 
+        qos = self._qos_for(topic)
         self._recorded_topics[topic] = self.create_subscription(
-            cls, topic, on_message, self._qos_for(topic), raw=True
+            cls, topic, on_message, qos, raw=True
         )
-        self.get_logger().info(f"recording {topic} ({msgtype})")
+        # the QoS follows the publishers seen now (one best-effort one makes it best effort)
+        kind = "best effort" if qos.reliability == ReliabilityPolicy.BEST_EFFORT else "reliable"
+        self.get_logger().info(f"recording {topic} ({msgtype}, {kind})")
         self.diagnostics.set_value("state", f"recording {len(self._recorded_topics)} topics")
 
     def _write(self, topic: str, data: bytes, info: dict[str, Any]) -> None:

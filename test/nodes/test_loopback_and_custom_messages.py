@@ -51,15 +51,22 @@ def _pose(z: float):
     return pose
 
 
-def test_custom_messages_survive_publish_subscribe_record(tmp_path: Path, rclpy_context) -> None:
+def test_custom_messages_survive_publish_subscribe_record(tmp_path: Path) -> None:
     import rclpy
+    from rclpy.context import Context
 
+    # A domain of its own: in the suite's, a publisher of an earlier test's killed process can
+    # linger in discovery, and one best-effort publisher makes the recorder subscribe best effort,
+    # where a sample sent before the reader matched back is lost (CI, once in 549 tests).
+    domain = 200 + os.getpid() % 30  # the suite's are 100-199
+    context = Context()
+    rclpy.init(context=context, domain_id=domain)
     out = tmp_path / "recorded"
-    node = rclpy.create_node("custom_publisher", context=rclpy_context)
+    node = rclpy.create_node("custom_publisher", context=context)
     qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
     messages = sample_messages()
     pubs = {topic: node.create_publisher(type(msg), topic, qos) for topic, msg in messages}
-    with ProcessGraph(tmp_path / "logs") as graph:
+    with ProcessGraph(tmp_path / "logs", domain_id=domain) as graph:
         recorder = graph.start(
             "bag_recorder", {"output": str(out), "topics": CUSTOM_TOPICS, "max_messages": 3}
         )
@@ -72,6 +79,8 @@ def test_custom_messages_survive_publish_subscribe_record(tmp_path: Path, rclpy_
             assert pub.wait_for_all_acked(Duration(seconds=15)), topic
         assert graph.wait(recorder, 60) == 0, recorder.log()  # a bound: slow CI machines
     node.destroy_node()
+    rclpy.try_shutdown(context=context)
+    assert recorder.log().count("reliable)") == 3, recorder.log()
     with BagReader(out) as bag:
         got = {
             m.topic: deserialize_message(m.data, type(dict(messages)[m.topic]))
