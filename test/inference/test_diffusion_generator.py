@@ -176,3 +176,18 @@ def test_the_newest_frames_are_decoded_from_the_codes_they_depend_on() -> None:
         assert g.decoder.batches[-1] == (3 * B, n + 13)
         np.testing.assert_allclose(newest.joints_m, whole.joints_m[:, -n:], atol=1e-5)
         np.testing.assert_allclose(newest.position_std_m, whole.position_std_m[:, -n:], atol=1e-5)
+
+
+def test_a_decoder_with_a_fixed_time_axis_decodes_whole_windows() -> None:
+    from types import SimpleNamespace
+
+    from dsposer_ros.inference.diffusion_generator import _decoder_reach
+
+    fixed = SimpleNamespace(get_inputs=lambda: [SimpleNamespace(shape=["batch", 40])])
+    assert _decoder_reach(MODEL.parent / "body_vqvae", fixed) is None  # as exported before
+    g = load_body_generator(MODEL, threads=1, samples=2, guidance="mean", coupled_sampling=True)
+    g.decoder_reach = None
+    head, imputed = _inputs()
+    g.decoder = _CountingSession(g.decoder)
+    out = g.generate(head, imputed, None, np.random.default_rng(0), newest=2)
+    assert g.decoder.batches == [(2 * B, T)] and out.joints_m.shape == (B, 2, 22, 3)
