@@ -36,7 +36,7 @@ from dsposer_ros import skeleton
 from dsposer_ros.evaluation.body_metrics import window_metrics
 from dsposer_ros.evaluation.generalisation import EvalWindows, regime_visibility, run_imputer
 from dsposer_ros.geometry import rot6d_to_matrix
-from dsposer_ros.inference.body_generator import BodyWindowGenerator
+from dsposer_ros.inference.body_generator import BodyWindowGenerator, generator_options
 from dsposer_ros.inference.imputer import ImputedHands
 from dsposer_ros.resources import find_resource
 from dsposer_ros.signals.one_euro import NODE_DERIVATIVE_CUTOFF_HZ, OneEuroFilter
@@ -75,17 +75,11 @@ def live_smoothing(path: Path | None = None) -> tuple[float, float, float] | Non
 
 def live_generation(path: Path | None = None) -> tuple[bool, dict[str, Any]]:
     """How config/live.yaml has the body generator make its windows: whether each is given the
-    previous one's codes (chain_context) and the generator attributes it sets (guidance,
-    coupled_sampling, samples; the model's own where the file leaves them empty, off or 0)."""
+    previous one's codes (chain_context) and the generator options it sets, mapped as the node
+    maps them (inference.body_generator.generator_options; the model's own where it leaves
+    them empty, off or 0)."""
     params = _live_params(path)
-    settings: dict[str, Any] = {}
-    if int(params.get("num_samples", 0) or 0) > 0:
-        settings["samples"] = int(params["num_samples"])
-    if params.get("guidance"):
-        settings["guidance"] = str(params["guidance"])
-    if params.get("coupled_sampling"):
-        settings["coupled_sampling"] = True
-    return bool(params.get("chain_context", True)), settings
+    return bool(params.get("chain_context", True)), generator_options(params)
 
 
 LIVE_SMOOTHING: Final = live_smoothing()
