@@ -24,6 +24,8 @@
                                   # (live.yaml: false, README)
     coupled_sampling: false       # diffusion: samples draw at fixed quantiles, not fresh random
                                   # numbers (afresh windows agree; live.yaml: true)
+    decode_expected: false        # diffusion: publish the expected codes' decoding, not the
+                                  # samples' mean (no sampling flicker; samples give the spread)
     blend_frames: 5               # fade a new window's disagreement at its border over 5 frames
     smoothing_min_cutoff_hz: 0.0  # One Euro smoothing of the joints relative to the head: off
                                   # here (exact offline scoring); live.yaml: 1.0 (less flicker)

@@ -31,12 +31,14 @@ body_generator:
     chain_context: false
     guidance: mean
     coupled_sampling: true
-    # Sixteen samples instead of the model's four: with mean guidance they share one denoiser
-    # run and decode only the codes the newest frames need, so a live window costs what four
-    # cost before (`dsposer bench-generator`, live_table). Their mean flickers less: validation
-    # jitter 1.26x the ground truth's against 1.63x with four, MPJPE 2.92 cm either way
-    # (`dsposer sweep-smoothing --split val`, docs/benchmarks/smoothing_val_samples.json).
-    num_samples: 16
+    # The published body is the decoding of the expected codes under the denoiser's
+    # distributions, not the mean of decoded draws: no sampling flicker (the draws still give
+    # position_std, 4 draws), one decoding for the body. Validation, 90-degree cone, smoothed as
+    # below (`dsposer sweep-smoothing --split val`, docs/benchmarks/smoothing_val_expected.json):
+    # MPJPE 2.91 cm, jitter 1.22x the ground truth's (the 90th percentile take 2.7x), against
+    # 2.92 cm / 1.26x (4.0x) for the mean of 16 draws (session 10) and 2.92 / 1.63x for 4.
+    decode_expected: true
+    num_samples: 4
     # Stride-1 windows answer each frame from a window's newest frame, where independent samples
     # flicker: jitter 5.5x the ground truth's on the demo bag, 2.1x with this (MPJPE +0.07 cm;
     # `python -m dsposer_ros.evaluation.bench_body_stream --stride 1 --smoothing off

@@ -206,6 +206,8 @@ def _options(a: argparse.Namespace) -> dict:
     out: dict = {"guidance": a.guidance} if a.guidance else {}
     if a.samples:
         out["samples"] = a.samples
+    if a.expected:
+        out["decode_expected"] = True
     return {**out, "coupled_sampling": True} if a.coupled else out
 
 
@@ -231,6 +233,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="coupled sampling (the body generator's coupled_sampling)")
     p.add_argument("--samples", type=int, default=None,
                    help="samples averaged (default: the model's)")  # fmt: skip
+    p.add_argument("--expected", action="store_true",
+                   help="publish the expected codes' decoding (decode_expected)")
     p.add_argument("--out", type=Path, default=None, help="also write the JSON here")
     a = p.parse_args(argv)
     model = a.model or find_resource("models/body_generator")

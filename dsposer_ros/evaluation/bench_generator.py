@@ -16,8 +16,8 @@
 4. Continuity: consecutive windows of one take (--continuity-shift frames apart: the file's
    stride) generated afresh and with the previous window's context; how far they disagree on the
    frames they share.
-5. The live graph's generator (config/live.yaml's options) for each --live-samples: latency of a
-   live window (newest two frames) and the accuracy of whole windows.
+5. The live graph's generator (config/live.yaml's options) for each --live-samples (and each
+   --live-decode): latency of a live window (newest two frames) and the accuracy of whole windows.
 Prints the tables, then one JSON line (also written to --out).
 """
 
@@ -140,6 +140,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--continuity-shift", type=int, default=20, help="the file's window stride")
     p.add_argument("--live-samples", type=int, nargs="*", default=[4, 8, 16],
                    help="samples of the live.yaml generator rows; none: no rows")  # fmt: skip
+    p.add_argument("--live-decode", nargs="*", choices=("expected", "draws"), default=None,
+                   help="live rows with the body decoded from the expected codes and / or as the "
+                        "mean of the draws (default: as live.yaml)")  # fmt: skip
     p.add_argument("--out", type=Path, default=Path("bench_generator.json"))
     args = p.parse_args(argv)
     data = load_val(args.data, args.windows)
@@ -188,15 +191,22 @@ def main(argv: list[str] | None = None) -> int:
     print(f"continuity: {report['continuity']}")
     live = generator_options(live_settings())
     report["live_options"], report["live_table"] = live, []
+    decodes = [d == "expected" for d in args.live_decode] if args.live_decode else [None]
     for samples in args.live_samples:
-        g = load_body_generator(args.model, threads=args.threads, **{**live, "samples": samples})
-        row = {"samples": samples, **accuracy(g, data),
-               "live_latency": latency(g, data, args.runs, args.warmup, newest=2)}  # fmt: skip
-        report["live_table"].append(row)
-        lat = row["live_latency"]
-        print(f"live.yaml {live}, here {samples} samples: MPJPE {row['mpjpe_cm']:.2f}, "
-              f"jitter {row['jitter']:.2f}, p50 {lat['p50_ms']:.1f} / p99 "
-              f"{lat['p99_ms']:.1f} ms")  # fmt: skip
+        for expected in decodes:  # interleaved, so the two decodings see the same machine
+            opts = {**live, "samples": samples}
+            if expected is not None:
+                opts["decode_expected"] = expected
+            g = load_body_generator(args.model, threads=args.threads, **opts)
+            row = {"samples": samples, "decode_expected": bool(opts.get("decode_expected")),
+                   **accuracy(g, data),
+                   "live_latency": latency(g, data, args.runs, args.warmup, newest=2)}  # fmt: skip
+            report["live_table"].append(row)
+            lat = row["live_latency"]
+            print(f"live.yaml {live}, here {samples} samples, decode_expected "
+                  f"{row['decode_expected']}: MPJPE {row['mpjpe_cm']:.2f}, jitter "
+                  f"{row['jitter']:.2f}, p50 {lat['p50_ms']:.1f} / p99 "
+                  f"{lat['p99_ms']:.1f} ms")  # fmt: skip
     line = json.dumps(report)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(line + "\n")

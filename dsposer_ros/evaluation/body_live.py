@@ -44,7 +44,8 @@ from dsposer_ros.signals.one_euro import NODE_DERIVATIVE_CUTOFF_HZ, OneEuroFilte
 LIVE_ROWS: Final = ("dsposer_live", "regression_live")
 ALL_LIVE_ROWS: Final = (*LIVE_ROWS, "dsposer_live_chained", "dsposer_live_afresh",
                         "dsposer_live_coupled", "dsposer_live_coupled8",
-                        "dsposer_live_coupled16")  # fmt: skip
+                        "dsposer_live_coupled16", "dsposer_live_expected4",
+                        "dsposer_live_expected16")  # fmt: skip
 
 
 def _live_params(path: Path | None = None) -> dict[str, Any]:
@@ -93,6 +94,10 @@ ROW_SETTINGS: Final = {
     # the same with more samples: they share the denoiser run, only their decoding costs
     **{f"dsposer_live_coupled{n}": (False, {"guidance": "mean", "coupled_sampling": True,
                                             "samples": n}) for n in (8, 16)},
+    # the published body decoded from the expected codes (4 draws left for the spread)
+    **{f"dsposer_live_expected{n}": (False, {"guidance": "mean", "coupled_sampling": True,
+                                             "decode_expected": True, "samples": n})
+       for n in (4, 16)},
 }
 _FIELDS: Final = ("mean", "aleatoric", "epistemic", "observed")
 

@@ -18,6 +18,8 @@ import json
 import time
 from pathlib import Path
 
+import numpy as np
+
 from dsposer_ros.evaluation.body_live import (
     ALL_LIVE_ROWS,
     LIVE_ROWS,
@@ -54,7 +56,18 @@ def sweep(models, w, regime: str, stride: int, seed: int, rows: tuple[str, ...],
             keys = ("mpjpe_cm", "mpjve_cm_s", "jitter", "jitter_gt")
             # the mean of take means, as evaluate-body's table (takes weigh the same)
             out[row][text] = {k: mean_ci95(m[k], w.take)[0] for k in keys}
+            out[row][text]["jitter_ratio_takes"] = take_ratio_quantiles(m, w.take)
     return out
+
+
+def take_ratio_quantiles(m: dict, take: np.ndarray) -> dict[str, float]:
+    """Quantiles over takes of a take's jitter over its ground truth's: flicker shows on slow
+    takes that the mean over takes hides (held-out styles on the test split)."""
+    _, inverse = np.unique(np.asarray(take), return_inverse=True)
+    count = np.bincount(inverse)
+    ratio = (np.bincount(inverse, m["jitter"]) / count) / (np.bincount(inverse, m["jitter_gt"])
+                                                           / count)  # fmt: skip
+    return {f"p{q}": float(np.percentile(ratio, q)) for q in (50, 90)} | {"max": float(ratio.max())}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -91,13 +104,15 @@ def main(argv: list[str] | None = None) -> int:
                    args.settings)  # fmt: skip
     current = ":".join(f"{v:g}" for v in LIVE_SMOOTHING)
     print(f"split {args.split}, {args.regime}, {len(w)} windows; config/live.yaml: {current}")
-    print("| row | smoothing | MPJPE cm | MPJVE cm/s | jitter | x ground truth |")
-    print("|---|---|---|---|---|---|")
+    print("| row | smoothing | MPJPE cm | MPJVE cm/s | jitter | x ground truth | takes' x p90 "
+          "/ max |")
+    print("|---|---|---|---|---|---|---|")
     for row, by_setting in scores.items():
         for text, m in by_setting.items():
-            ratio = m["jitter"] / m["jitter_gt"]
+            ratio, takes = m["jitter"] / m["jitter_gt"], m["jitter_ratio_takes"]
             print(f"| {row} | {text} | {m['mpjpe_cm']:.3f} | {m['mpjve_cm_s']:.2f} | "
-                  f"{m['jitter']:.3f} | {ratio:.2f} |")  # fmt: skip
+                  f"{m['jitter']:.3f} | {ratio:.2f} | {takes['p90']:.2f} / "
+                  f"{takes['max']:.2f} |")  # fmt: skip
     result = {
         "benchmark": "sweep_smoothing", "split": args.split, "regime": args.regime,
         "windows": len(w), "jitter_limit": args.jitter_limit, "config_live": current,

@@ -80,21 +80,26 @@ def assemble_bodies(
     head: np.ndarray,
     context: Any = None,
     newest: int | None = None,
+    mean: np.ndarray | None = None,
 ) -> GeneratedBodies:
     """Body-vector samples (S, B, T, 132) of windows with head (B, T, 18) -> world bodies.
 
     newest: decode only the newest frames of each window (the stream publishes one or two of
     forty live); those frames come out exactly as in the whole window's decoding, the canonical
-    frame being the window's either way."""
+    frame being the window's either way. mean (B, T, 132): the body to publish instead of the
+    samples' mean (the expected-code decoding); the spread is then the samples' around it."""
     if samples.ndim != 4 or samples.shape[-1] != BODY_DIM:
         raise ModelError(f"expected body samples (S, B, T, {BODY_DIM}), got {samples.shape}")
     head = np.asarray(head, dtype=np.float64)
     frame = canonical_frame(head)
+    if mean is not None and mean.shape != samples.shape[1:]:
+        raise ModelError(f"mean {mean.shape} does not match the samples {samples.shape}")
     if newest is not None:
         n = max(1, min(int(newest), samples.shape[2]))
         samples, head = samples[:, :, -n:], head[:, -n:]
+        mean = None if mean is None else mean[:, -n:]
     head_m = head[..., HEAD_POSITION]
-    mean = samples.mean(axis=0)
+    mean = samples.mean(axis=0) if mean is None else np.asarray(mean, np.float64)
     s = samples.shape[0]
     # the mean and every sample through one FK: FK's cost is Python per joint, not per frame
     stacked = np.concatenate([mean[None], samples]) if s > 1 else mean[None]
@@ -141,7 +146,7 @@ def load_body_generator(path: str | Path, threads: int = 2, **options: Any) -> B
 NODE_OPTIONS: Final = {
     "num_samples": "samples", "steps": "steps", "guidance": "guidance",
     "uncertainty": "uncertainty", "revise_frames": "revise_frames",
-    "coupled_sampling": "coupled_sampling",
+    "coupled_sampling": "coupled_sampling", "decode_expected": "decode_expected",
 }  # fmt: skip
 
 

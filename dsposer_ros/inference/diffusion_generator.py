@@ -93,8 +93,13 @@ class DiffusionBodyGenerator:
         on_note: Callable[[str], None] | None = None,
         revise_frames: int = 0,
         coupled_sampling: bool = False,
+        decode_expected: bool = False,
     ) -> None:
         path = Path(path)
+        # The published body decodes the expected code embedding under the last step's
+        # distributions (training.expected_decoder) instead of averaging S decoded draws: no
+        # sampling flicker in the stream; the S draws still give the spread.
+        self.decode_expected = bool(decode_expected)
         # Sample s of S draws every code at the quantile (s + 0.5) / S of its distribution
         # instead of at a fresh uniform: a window generated afresh then agrees with the one
         # before wherever the distributions agree (live jitter; the model card).
@@ -132,6 +137,14 @@ class DiffusionBodyGenerator:
         self.denoiser = _session(denoiser, threads, provider, on_note)
         self.decoder = _session(decoder, threads, provider, None)  # one note is enough
         self.decoder_reach = _decoder_reach(path / vq["path"], self.decoder)
+        self.expected_decoder = None
+        if vq.get("expected_decoder_file"):
+            expected = path / vq["path"] / vq["expected_decoder_file"]
+            expected = _verified(expected, vq.get("expected_decoder_sha256"))
+            self.expected_decoder = _session(expected, threads, provider, None)
+        elif self.decode_expected:
+            raise ModelError(f"{path}: decode_expected needs an expected-code decoder; make one "
+                             "with python -m dsposer_ros.training.expected_decoder")  # fmt: skip
 
     def conditions(
         self,
@@ -205,20 +218,28 @@ class DiffusionBodyGenerator:
         if self.coupled_sampling:  # rows are sample-major: row r is sample r // b
             quantiles = (np.arange(n) // b + 0.5) / self.samples
         groups = s if same_cond and not keep else 1
+        if self.decode_expected and self.expected_decoder is None:
+            raise ModelError("decode_expected: this VQ-VAE has no expected-code decoder")
+        probs: list[np.ndarray] | None = [] if self.decode_expected else None
         codes = generate_codes(
             denoise, self.schedule, (n, self.window), self.steps, rng, fixed, keep, quantiles,
-            groups,
+            groups, probs,
         )
-        decode = codes
+        span = self.window
         if newest is not None and self.decoder_reach is not None:
             # the newest frames need only their codes and decoder_reach before them
-            decode = codes[:, -min(self.window, max(1, int(newest)) + self.decoder_reach) :]
-        body = self.decoder.run(None, {"codes": decode})[0]
-        body = body.reshape(self.samples, b, decode.shape[1], -1)
+            span = min(self.window, max(1, int(newest)) + self.decoder_reach)
+        body = self.decoder.run(None, {"codes": codes[:, -span:]})[0]
+        body = body.reshape(self.samples, b, span, -1)
+        mean = None
+        if probs:  # one row per window when the samples shared the denoiser run, else S x B
+            feed = {"code_probs": probs[-1][:, -span:].astype(np.float32)}
+            expected = self.expected_decoder.run(None, feed)[0]  # type: ignore[union-attr]
+            mean = expected.reshape(-1, b, span, expected.shape[-1]).mean(axis=0)
         offsets = self.offsets_m if offsets_m is None else np.asarray(offsets_m, np.float64)
         offsets = np.broadcast_to(offsets, (b, *self.offsets_m.shape))
         ctx = DiffusionContext(codes.reshape(self.samples, b, self.window))
-        return assemble_bodies(body.astype(np.float64), offsets, head, ctx, newest)
+        return assemble_bodies(body.astype(np.float64), offsets, head, ctx, newest, mean)
 
     def generate_head_only(
         self,

@@ -161,6 +161,7 @@ def generate_codes(
     fixed_count: int = 0,
     quantiles: np.ndarray | None = None,
     groups: int = 1,
+    last_probs: list[np.ndarray] | None = None,
 ) -> np.ndarray:
     """Codes (N, T) denoised from all-[MASK] in inference_steps steps (reverse of Eq. 9).
 
@@ -170,6 +171,8 @@ def generate_codes(
     sampling, see sample_categorical). groups G (no fixed codes): the N rows are G groups of
     N / G whose denoiser inputs are equal (samples with the same conditions), so the first step
     runs the denoiser on N / G rows only (denoise then gets N / G rows) and draws G times.
+    last_probs: a list the last step's code distributions p(z0) (N or N / G, T, K) are appended
+    to (the fixed frames' one-hot), for decoding their expectation instead of a draw.
     """
     if groups > 1 and (fixed_count or shape[0] % groups):
         raise ValueError("groups need no fixed codes and a row count they divide")
@@ -184,6 +187,11 @@ def generate_codes(
         if s == 0:  # the last move: z0 itself from the network's distribution
             p = np.exp(log_p0 - log_p0.max(axis=-1, keepdims=True))
             nxt = sample_categorical(p, rng, quantiles, g)
+            if last_probs is not None:
+                p /= p.sum(axis=-1, keepdims=True)
+                if fixed_count:
+                    p[:, :fixed_count] = np.eye(p.shape[-1])[fixed[:, :fixed_count]]
+                last_probs.append(p)
         else:
             nxt = sample_categorical(schedule.posterior(log_p0, tokens, s, t), rng, quantiles, g)
         if fixed_count:

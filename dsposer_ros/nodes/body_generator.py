@@ -118,6 +118,12 @@ class BodyGeneratorNode(AutostartLifecycleNode):
             "instead of at fresh random numbers, so windows generated afresh agree where their "
             "distributions do (less flicker live; README, live latency).",
         )  # fmt: skip
+        self.decode_expected = declare(
+            self, "decode_expected", False,
+            "Diffusion: publish the decoding of the expected codes under the denoiser's "
+            "distributions instead of the mean of the samples' bodies (no sampling flicker); "
+            "the samples still give position_std (README, live latency).",
+        )  # fmt: skip
         self.blend_frames = declare(
             self, "blend_frames", 5,
             "Fade the disagreement of a new window with the body already published at its border "
@@ -174,7 +180,7 @@ class BodyGeneratorNode(AutostartLifecycleNode):
         options = generator_options({
             "num_samples": self.num_samples, "steps": self.steps, "guidance": self.guidance,
             "uncertainty": self.uncertainty, "revise_frames": self.revise_frames,
-            "coupled_sampling": self.coupled_sampling,
+            "coupled_sampling": self.coupled_sampling, "decode_expected": self.decode_expected,
         })  # fmt: skip
         if self.execution_provider.strip().lower() != "cpu":
             options["provider"] = self.execution_provider

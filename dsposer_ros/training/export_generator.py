@@ -137,6 +137,9 @@ def metadata(
             "path": os.path.relpath(vqvae.resolve(), out_dir.resolve()),
             "decoder_file": vq_meta["decoder_file"],
             "decoder_sha256": _sha256(decoder),
+            # the decoder on code distributions (decode_expected), where the VQ-VAE has one
+            **{k: vq_meta[k] for k in ("expected_decoder_file", "expected_decoder_sha256")
+               if k in vq_meta},
         },
         "training": {
             "step": ckpt["step"],

@@ -2,7 +2,8 @@
 
     python -m dsposer_ros.training.export_vqvae --ckpt DIR/ckpt.pt --out models/body_vqvae
 
-Writes DIR/body_encoder.onnx, DIR/body_decoder.onnx and DIR/body_vqvae.json (the model config,
+Writes DIR/body_encoder.onnx, DIR/body_decoder.onnx, DIR/body_decoder_expected.onnx (the decoder
+on code distributions, training.expected_decoder) and DIR/body_vqvae.json (the model config,
 the body-vector layout, training details and, with --parity-split, the torch/ONNX parity check);
 each ONNX file also carries the model config in its metadata (key "dsposer_body_vqvae").
 Both graphs hold the normalisation and the codebook, so they take and give raw body vectors
@@ -29,6 +30,7 @@ from torch import Tensor, nn
 
 from dsposer_ros.data.body_repr import BODY_DIM
 from dsposer_ros.training.body_vqvae import BodyVQVAE, VQVAEConfig, decoder_reach
+from dsposer_ros.training.expected_decoder import write_expected_decoder
 
 FORMAT_VERSION = 1
 ENCODER_NAME = "body_encoder.onnx"
@@ -205,6 +207,8 @@ def main(argv: list[str] | None = None) -> int:
         extra["parity"] = {"split": args.parity_split, **check_parity(model, args.out, body)}
         print(f"parity: {extra['parity']}")
     meta = metadata(model, ckpt, enc, dec, extra)
+    # the decoder on code distributions, for the generator's decode_expected
+    meta.update(write_expected_decoder(args.out, meta))
     (args.out / JSON_NAME).write_text(json.dumps(meta, indent=1) + "\n")
     size = (enc.stat().st_size + dec.stat().st_size) / 1e6
     print(f"wrote {enc}, {dec} ({size:.2f} MB) and {args.out / JSON_NAME}")

@@ -31,5 +31,20 @@ def test_bench_prints_and_writes_one_json_line(
     assert last["continuity"] is None  # synthetic windows are not consecutive
     # config/live.yaml's generator, at each sample count asked for
     assert last["live_options"]["coupled_sampling"] is True
+    assert last["live_options"]["decode_expected"] is True
     assert [r["samples"] for r in last["live_table"]] == [2, 3]
+    assert all(r["decode_expected"] for r in last["live_table"])
     assert all(r["live_latency"]["p50_ms"] > 0 and r["mpjpe_cm"] > 0 for r in last["live_table"])
+
+
+def test_live_rows_compare_the_two_decodings(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    data = write_windows(tmp_path / "val.npz", 3, 0)
+    main(["--model", str(MODEL), "--data", str(data), "--threads", "1", "--runs", "2",
+          "--warmup", "1", "--steps", "--samples", "--guidance", "--live-samples", "2",
+          "--live-decode", "expected", "draws", "--out", str(tmp_path / "b.json")])  # fmt: skip
+    last = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    rows = last["live_table"]
+    assert [(r["samples"], r["decode_expected"]) for r in rows] == [(2, True), (2, False)]
+    assert rows[0]["mpjpe_cm"] != rows[1]["mpjpe_cm"]

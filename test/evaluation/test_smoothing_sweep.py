@@ -65,4 +65,15 @@ def test_a_quick_sweep_on_the_committed_models(tmp_path: Path) -> None:
         scores[current]["mpjpe_cm"] - scores["off"]["mpjpe_cm"]
     )
     assert result["chosen"]["regression_live"] in scores
+    takes = scores["off"]["jitter_ratio_takes"]
+    assert 0 < takes["p50"] <= takes["p90"] <= takes["max"]
     assert np.isfinite(result["seconds"])
+
+
+def test_take_ratios_are_each_takes_own() -> None:
+    from dsposer_ros.evaluation.smoothing_sweep import take_ratio_quantiles
+
+    # take a: 2 windows, jitter 3 over 1 (3x); take b: jitter 1 over 1 (1x)
+    m = {"jitter": np.array([2.0, 4.0, 1.0]), "jitter_gt": np.array([1.0, 1.0, 1.0])}
+    q = take_ratio_quantiles(m, np.array(["a", "a", "b"]))
+    assert q["max"] == 3.0 and q["p50"] == 2.0 and abs(q["p90"] - 2.8) < 1e-9

@@ -191,3 +191,54 @@ def test_a_decoder_with_a_fixed_time_axis_decodes_whole_windows() -> None:
     g.decoder = _CountingSession(g.decoder)
     out = g.generate(head, imputed, None, np.random.default_rng(0), newest=2)
     assert g.decoder.batches == [(2 * B, T)] and out.joints_m.shape == (B, 2, 22, 3)
+
+
+def test_the_expected_codes_give_one_body_whatever_the_draws() -> None:
+    # decode_expected: the published body is the decoding of the expected code embedding, a
+    # function of the conditions alone (mean guidance), decoded once per window; the draws give
+    # only the spread
+    g = load_body_generator(MODEL, threads=1, samples=3, guidance="mean", coupled_sampling=False,
+                            decode_expected=True)  # fmt: skip
+    head, imputed = _inputs()
+    g.expected_decoder = _CountingSession(g.expected_decoder)
+    a = g.generate(head, imputed, None, np.random.default_rng(0))
+    b = g.generate(head, imputed, None, np.random.default_rng(1))
+    assert g.expected_decoder.batches == [(B, T, 512)] * 2
+    assert not np.array_equal(a.context.codes, b.context.codes)  # other draws
+    np.testing.assert_allclose(a.joints_m, b.joints_m, atol=1e-6)  # one body
+    assert not np.allclose(a.position_std_m, b.position_std_m)
+    newest = g.generate(head, imputed, None, np.random.default_rng(2), newest=2)
+    assert g.expected_decoder.batches[-1] == (B, 2 + 13, 512)
+    np.testing.assert_allclose(newest.joints_m, a.joints_m[:, -2:], atol=1e-5)
+    # not the mean of the draws' bodies, and no farther from the truth of a synthetic window
+    # than a draw's mean is from it: the expectation sits among the samples
+    g.decode_expected = False
+    drawn = g.generate(head, imputed, None, np.random.default_rng(0))
+    assert not np.allclose(drawn.joints_m, a.joints_m, atol=1e-4)
+    spread = np.linalg.norm(drawn.joints_m - a.joints_m, axis=-1)
+    assert spread.mean() < 3 * drawn.position_std_m.mean()
+
+
+def test_decode_expected_needs_an_expected_decoder(tmp_path: Path) -> None:
+    import json
+    import shutil
+
+    gen_dir, vq_dir = tmp_path / "body_generator", tmp_path / "body_vqvae"
+    shutil.copytree(MODEL, gen_dir)
+    shutil.copytree(MODEL.parent / "body_vqvae", vq_dir)
+    meta = json.loads((gen_dir / "body_generator.json").read_text())
+    del meta["vqvae"]["expected_decoder_file"]
+    (gen_dir / "body_generator.json").write_text(json.dumps(meta))
+    g = load_body_generator(gen_dir, threads=1)  # a generator without one still loads
+    assert g.expected_decoder is None
+    with pytest.raises(ModelError, match="expected-code decoder"):
+        load_body_generator(gen_dir, threads=1, decode_expected=True)
+    g.decode_expected = True
+    head, imputed = _inputs()
+    with pytest.raises(ModelError, match="expected-code decoder"):
+        g.generate(head, imputed, None, np.random.default_rng(0))
+    meta["vqvae"]["expected_decoder_file"] = "body_decoder_expected.onnx"
+    meta["vqvae"]["expected_decoder_sha256"] = "0" * 64
+    (gen_dir / "body_generator.json").write_text(json.dumps(meta))
+    with pytest.raises(ModelError, match="sha256"):
+        load_body_generator(gen_dir, threads=1)

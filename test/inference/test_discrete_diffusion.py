@@ -172,3 +172,24 @@ def test_groups_of_equal_inputs_draw_as_the_tiled_rows_do(
     with pytest.raises(ValueError):
         generate_codes(denoise, schedule, (6, 8), 1, np.random.default_rng(4),
                        fixed=np.zeros((6, 8), np.int64), fixed_count=2, groups=3)  # fmt: skip
+
+
+def test_the_last_steps_distributions_are_returned_for_decoding(
+    schedule: MaskReplaceSchedule,
+) -> None:
+    logits = np.random.default_rng(2).normal(size=(3, 8, K))
+
+    def denoise(tokens: np.ndarray, step: np.ndarray) -> np.ndarray:
+        return logits[: len(tokens)] - np.log(np.exp(logits[: len(tokens)]).sum(-1, keepdims=True))
+
+    probs: list[np.ndarray] = []
+    fixed = np.array([[4] * 8, [1] * 8, [0] * 8])
+    codes = generate_codes(denoise, schedule, (3, 8), 2, np.random.default_rng(0), fixed, 3,
+                           last_probs=probs)  # fmt: skip
+    assert len(probs) == 1 and probs[0].shape == (3, 8, K)
+    np.testing.assert_allclose(probs[0].sum(-1), 1.0)
+    # the kept frames are sure of their codes; the new ones carry the network's distribution
+    assert np.array_equal(probs[0][:, :3].argmax(-1), fixed[:, :3]) and probs[0][:, :3].max() == 1
+    expected = np.exp(logits[:, 3:]) / np.exp(logits[:, 3:]).sum(-1, keepdims=True)
+    np.testing.assert_allclose(probs[0][:, 3:], expected, rtol=1e-6)
+    assert np.array_equal(codes[:, :3], fixed[:, :3])

@@ -3,6 +3,7 @@ the CLI (runs, resumes exactly, two processes follow one), and the export's torc
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import socket
@@ -124,6 +125,9 @@ def test_export_parity_and_json(tmp_path: Path, windows: tuple[Path, Path]) -> N
         "steps", "samples", "guidance", "uncertainty"
     }  # fmt: skip
     assert (out / meta["vqvae"]["path"] / "body_decoder.onnx").is_file()
+    expected = out / meta["vqvae"]["path"] / meta["vqvae"]["expected_decoder_file"]
+    assert hashlib.sha256(expected.read_bytes()).hexdigest() == meta["vqvae"][
+        "expected_decoder_sha256"]  # fmt: skip
     import onnx
 
     props = {p.key: p.value for p in onnx.load(str(out / "denoiser.onnx")).metadata_props}

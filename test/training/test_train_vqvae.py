@@ -82,6 +82,10 @@ def test_export_parity_and_onnx_codec(tmp_path: Path) -> None:
     whole = dec.run(None, {"codes": np.arange(40, dtype=np.int64)[None] % 16})[0]
     assert tail.shape == (1, 2 + reach, 132)  # the time axis is dynamic
     np.testing.assert_allclose(tail[:, -2:], whole[:, -2:], atol=1e-5)
+    # and the decoder on code distributions: one-hot ones decode as their codes
+    expected = ort.InferenceSession(str(tmp_path / "m" / meta["expected_decoder_file"]))
+    onehot = np.eye(16, dtype=np.float32)[np.arange(40)[None] % 16]
+    np.testing.assert_allclose(expected.run(None, {"code_probs": onehot})[0], whole, atol=1e-5)
     model, _ = export_vqvae.load_checkpoint(tmp_path / "run" / "ckpt.pt")
     takes = synthetic_takes(3, 40, seed=9)
     joints = np.stack([t[1] for t in takes])
