@@ -8,8 +8,8 @@ imputation:
     # After a gap (a take start) publish from the first frame on: with 10 (offline) the first
     # head poses of every take wait up to 0.3 s for their body. The cost: the first 20 frames
     # are answered from short windows, MPJPE 6.6 / 6.4 / 5.1 cm in frames 0-4 / 5-9 / 10-19
-    # against 6.1 / 5.7 / 5.0 with 10 (later frames alike, 3.7; walking starts worst, 10.1
-    # against 7.4); `python -m dsposer_ros.evaluation.take_start`, docs/benchmarks/take_start.json.
+    # against 5.9 / 5.5 / 4.9 with 10 (later frames alike, 3.7; walking starts worst, 10.3
+    # against 6.4); `python -m dsposer_ros.evaluation.take_start`, docs/benchmarks/take_start.json.
     min_frames: 1
 body_generator:
   ros__parameters:
