@@ -10,7 +10,9 @@ S x B code sequences are denoised together from all-[MASK] in `steps` steps of t
 sampler (inference.discrete_diffusion), one denoiser run per step (samples whose inputs are equal
 share one), decoded by the VQ-VAE's decoder graph (only the codes the newest frames depend on, when
 only those are asked for) and assembled (inference.body_generator.assemble_bodies: mean
-rotations, FK, spread).
+rotations, FK, spread). With decode_expected the published body is instead the decoding of the
+expected code embeddings under the last step's distributions (the VQ-VAE's expected-code decoder,
+training.expected_decoder), and the draws give only the spread.
 
 Continuity: the returned context holds every sample's codes. Given it back with shift = frames the
 window moved, the first T - shift frames keep those codes (fixed, clean) and only the new frames
