@@ -189,8 +189,10 @@ def generate_codes(
             nxt = sample_categorical(p, rng, quantiles, g)
             if last_probs is not None:
                 p /= p.sum(axis=-1, keepdims=True)
-                if fixed_count:
-                    p[:, :fixed_count] = np.eye(p.shape[-1])[fixed[:, :fixed_count]]
+                if fixed_count:  # the kept frames are sure of their codes
+                    kept = p[:, :fixed_count]
+                    kept[:] = 0.0
+                    np.put_along_axis(kept, fixed[:, :fixed_count, None], 1.0, axis=-1)
                 last_probs.append(p)
         else:
             nxt = sample_categorical(schedule.posterior(log_p0, tokens, s, t), rng, quantiles, g)
