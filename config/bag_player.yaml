@@ -6,6 +6,7 @@
     loop: false
     publish_clock: true
     wait_for_subscribers_s: 0.0
+    wait_min_subscribers: 1       # subscribers each waited topic needs (2: two nodes share it)
     wait_for_topics: []           # topics to wait for subscribers on; empty: every played topic
     wait_settle_s: 0.5            # then until no subscriber has joined for this long
     start_delay_s: 0.0

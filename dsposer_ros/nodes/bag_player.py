@@ -61,6 +61,12 @@ class BagPlayer(Node):
             "the first messages.",
             min_value=0.0,
         )  # fmt: skip
+        self.wait_min_subscribers = declare(
+            self, "wait_min_subscribers", 1,
+            "Subscribers each waited topic must have before playing (e.g. 2 when two nodes take "
+            "the same best-effort images: with 1 the second, matched late, loses the first).",
+            min_value=1, max_value=1000,
+        )  # fmt: skip
         self.wait_for_topics = declare(
             self, "wait_for_topics", [],
             "Played topics to wait for subscribers on; empty: every played topic.",
@@ -165,12 +171,18 @@ class BagPlayer(Node):
             if now_counts != counts:
                 counts, steady_since = now_counts, time.monotonic()
             steady = time.monotonic() - steady_since >= self.wait_settle_s
-            if steady and all(n > 0 for n in counts):
+            if steady and all(n >= self.wait_min_subscribers for n in counts):
                 return
             time.sleep(0.05)
         lonely = [t for t, p in waited.items() if p.get_subscription_count() == 0]
         if lonely:
             self.get_logger().warning(f"starting without subscribers on {lonely}")
+        short = [t for t, p in waited.items()
+                 if 0 < p.get_subscription_count() < self.wait_min_subscribers]  # fmt: skip
+        if short:
+            self.get_logger().warning(
+                f"starting with fewer than {self.wait_min_subscribers} subscribers on {short}"
+            )
 
     # -- flow control ----------------------------------------------------------------------
 

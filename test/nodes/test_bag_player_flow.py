@@ -78,3 +78,29 @@ def test_a_subscriber_that_joins_a_moment_late_still_gets_the_first_messages(
         probe.spin_for(0.3)
     probe.close()
     assert len(first) == frames and len(late) == frames, (len(first), len(late))
+
+
+def test_the_player_waits_for_as_many_subscribers_as_asked(tmp_path, rclpy_context) -> None:
+    """Two nodes on one best-effort topic, the second subscribing seconds after the first (a
+    model loading on a busy machine): the settle time alone would start the bag without it;
+    `wait_min_subscribers: 2` holds the bag until it is there, so it misses nothing."""
+    frames = 45
+    bag = write_sample_bag(tmp_path / "bag", frames=frames)
+    probe = Probe(rclpy_context)
+    first: list[PoseStamped] = []
+    late: list[PoseStamped] = []
+    probe.node.create_subscription(PoseStamped, "/hmd/pose", first.append, BEST_EFFORT)
+    with ProcessGraph(tmp_path / "logs") as graph:
+        player = graph.start("bag_player", {
+            "bag": str(bag), "rate": 1.0, "topics": ["/hmd/pose"], "wait_for_subscribers_s": 30.0,
+            "wait_settle_s": 0.3, "wait_min_subscribers": 2,
+        })  # fmt: skip
+        assert probe.spin_until(lambda: probe.node.count_publishers("/hmd/pose") > 0, 30)
+        probe.spin_for(2.0)  # several settle times with one subscriber: still waiting
+        assert not first, "played with one subscriber of the two asked for"
+        probe.node.create_subscription(PoseStamped, "/hmd/pose", late.append, BEST_EFFORT)
+        assert probe.spin_until(lambda: player.popen.poll() is not None, 30), player.log()
+        probe.spin_for(0.3)
+    probe.close()
+    assert len(first) == frames and len(late) == frames, (len(first), len(late))
+    assert "starting with" not in player.log()

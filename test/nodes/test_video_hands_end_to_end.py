@@ -123,7 +123,7 @@ def run_graph(
                 guided_node.log()
             player = graph.start("bag_player", {
                 "bag": str(BAG), "rate": RATE, "topics": PLAYED, "wait_for_subscribers_s": 30.0,
-                "wait_settle_s": 1.0,
+                "wait_settle_s": 1.0, "wait_min_subscribers": 2,
             })  # fmt: skip
             # sent again while the bag plays, as an imputer publishes on: a guided node that had
             # not taken in the first one (a loaded machine) gets it before the hand-free frames
@@ -133,7 +133,7 @@ def run_graph(
                 probe.spin_for(0.5)
             done = player.popen.poll() is not None
             assert done, player.log()
-            assert "starting without subscribers" not in player.log(), node.log()
+            assert "starting with" not in player.log(), node.log()
             # then wait for the nodes to answer what is still queued (no answer for 3 s: done)
             last = -1
             while last < len(plain) + len(guided) < 2 * frames:
