@@ -100,3 +100,26 @@ def test_the_graph_computes_what_the_same_code_computes_offline(replay: Path) ->
     assert set(offline) == set(bodies)
     worst = max(np.abs(offline[s] - bodies[s][1]).max() for s in bodies)
     assert worst < 1e-5, f"offline and graph differ by {worst} m"
+
+
+def test_the_recorded_bag_holds_what_foxglove_draws(replay: Path) -> None:
+    """The demo's bag carries the skeleton markers and the REP 155 TF tree the shipped layout
+    shows, one of each per body, in the world frame."""
+    _, _, bodies = _recorded(replay / "recorded")
+    markers: dict[int, list] = {}
+    tf_children: dict[int, set[str]] = {}
+    with BagReader(replay / "recorded") as reader:
+        for m, msg in reader.decoded(["/body/markers", "/tf"]):
+            if m.topic == "/body/markers":
+                for marker in msg.markers:
+                    assert marker.header.frame_id == "world"
+                    markers.setdefault(stamp_ns(marker.header.stamp), []).append(marker)
+            else:
+                for t in msg.transforms:
+                    tf_children.setdefault(stamp_ns(t.header.stamp), set()).add(t.child_frame_id)
+    assert set(markers) == set(bodies)
+    assert set(bodies) <= set(tf_children)
+    frames = next(iter(tf_children.values()))
+    assert len(frames) == 1 + skeleton.NUM_JOINTS  # body_<id> and every joint under it
+    assert any(f.startswith("body_") for f in frames)
+    assert all(np.isfinite([p.x for k in v for p in k.points]).all() for v in markers.values())

@@ -64,3 +64,12 @@ def test_every_topic_and_field_read_is_published() -> None:
                 field_type(inner, field)
             msg_class = inner
         assert msg_class is None, f"{path} ends on a message, not a number"
+
+
+def test_the_latency_plot_has_every_chain_node_and_the_end_to_end_figure() -> None:
+    layout = load_layout()
+    values = [p["value"] for p in layout["configById"]["Plot!latency"]["paths"]]
+    for node, topic in (("/hand_detection", "/hands/observations"),
+                        ("/imputation", "/hands/imputed"), ("/body_generator", "/body/pose")):
+        assert any(f'name=="{node}"' in v and f"p95 latency (ms) {topic}" in v
+                   for v in values), (node, values)  # fmt: skip

@@ -188,8 +188,8 @@ def test_config_binds_loopback_on_the_usual_port() -> None:
 
 
 def test_up_foxglove_serves_the_running_graph(tmp_path: Path, rclpy_context: Any) -> None:
-    """`dsposer up --foxglove` on a bundled bag: a client decodes hands and diagnostics of the
-    real nodes, equal to what a DDS subscriber receives."""
+    """`dsposer up --foxglove` on a bundled bag: a client decodes the skeleton, hands and
+    diagnostics of the real nodes, equal to what a DDS subscriber receives."""
     probe = Probe(rclpy_context)
     imputed = probe.collect(ImputedHandTrajectory, "/hands/imputed", wait=False)
     params = tmp_path / "free_port.yaml"
@@ -201,7 +201,8 @@ def test_up_foxglove_serves_the_running_graph(tmp_path: Path, rclpy_context: Any
     lines: list[str] = []
     assert up.stdout is not None
     threading.Thread(target=lambda: lines.extend(up.stdout), daemon=True).start()
-    wanted = ("/hands/imputed", "/hands/imputed/markers", "/diagnostics")
+    wanted = ("/hands/imputed", "/hands/imputed/markers", "/body/pose", "/body/markers",
+              "/diagnostics")  # fmt: skip
     try:
         url = []
         assert wait_until(lambda: url.extend(URL_LINE.findall("".join(lines))) or url, 60.0), (
@@ -222,12 +223,19 @@ def test_up_foxglove_serves_the_running_graph(tmp_path: Path, rclpy_context: Any
                         for s in m.status for kv in s.values}  # fmt: skip
 
             def arrived() -> bool:
-                return plotted <= reported() and all(client.decoded(t) for t in wanted[:2])
+                return plotted <= reported() and all(client.decoded(t) for t in wanted[:4])
 
             assert probe.spin_until(arrived, 60.0), (plotted - reported(), "".join(lines))
             markers = client.decoded("/hands/imputed/markers")
             assert {m.header.frame_id for a in markers for m in a.markers} == {"world"}
             assert namespaces <= {m.ns for a in markers for m in a.markers}
+            # the skeleton: 22 joints per body, drawn in the world frame
+            bodies = client.decoded("/body/pose")
+            assert all(len(b.poses) == len(b.joint_names) == 22 for b in bodies)
+            assert all(len(b.position_std) == 22 for b in bodies)
+            skeleton = client.decoded("/body/markers")
+            assert {m.header.frame_id for a in skeleton for m in a.markers} == {"world"}
+            assert all(np.isfinite(p.x) for a in skeleton for m in a.markers for p in m.points)
 
             # The same windows reach a DDS subscriber (the probe) and the Foxglove client.
             def both() -> set[int]:
