@@ -19,7 +19,8 @@ from dsposer_ros.graph import LAUNCH_ARGUMENTS, options_from_launch, plan
 
 
 def enclave(node_name: str) -> str:
-    """The SROS2 enclave of a node: one per node, so each gets only its own permissions."""
+    """The SROS2 enclave of a node: one per node, so each can be given only its own permissions
+    (create_enclave's defaults allow every topic: README, SROS2)."""
     return f"/dsposer/{node_name}"
 
 

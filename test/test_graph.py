@@ -163,3 +163,13 @@ def test_video_mode_takes_the_position_only_imputer() -> None:
     assert {n.name: n for n in plan(GraphOptions())}["imputation"].params == {}
     launch = {n["name"]: n for n in load_launch_file().launch_nodes({"mode": "video"})}
     assert launch["imputation"]["parameters"][-1] == {"model": "hand_imputer_position"}
+
+
+def test_the_readme_creates_an_enclave_for_every_node() -> None:
+    from dsposer_ros.graph import NODES
+
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    loop = next(line for line in text.splitlines()
+                if line.startswith("for n in ") and "create_enclave" in text)  # fmt: skip
+    listed = loop.removeprefix("for n in ").removesuffix("; do").split()
+    assert sorted(listed) == sorted(n.name for n in NODES)
