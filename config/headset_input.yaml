@@ -3,6 +3,7 @@
 headset_input:
   ros__parameters:
     convention: rep103          # rep103, openxr, steamvr or unity
+    hands_convention: ""        # the hands' where another driver gives them; empty: convention
     head_input_topic: /headset/head
     left_hand_topic: ""         # PoseStamped of each hand; empty: no hands
     right_hand_topic: ""

@@ -30,7 +30,19 @@ def ros_arg(value: Any) -> str:
         return "true" if value else "false"
     if isinstance(value, (list, tuple)):
         return "[" + ",".join(f"'{v}'" if isinstance(v, str) else ros_arg(v) for v in value) + "]"
+    if isinstance(value, str) and _not_a_yaml_string(value):
+        # "" would reach rcl as no value at all, "true" or "1.0" as a bool or a double
+        return "'" + value.replace("'", "''") + "'"
     return str(value)
+
+
+def _not_a_yaml_string(text: str) -> bool:
+    import yaml
+
+    try:
+        return not isinstance(yaml.safe_load(text), str)
+    except yaml.YAMLError:
+        return True
 
 
 def executable(name: str) -> str:

@@ -173,3 +173,13 @@ def test_the_readme_creates_an_enclave_for_every_node() -> None:
                 if line.startswith("for n in ") and "create_enclave" in text)  # fmt: skip
     listed = loop.removeprefix("for n in ").removesuffix("; do").split()
     assert sorted(listed) == sorted(n.name for n in NODES)
+
+
+def test_parameter_values_on_the_command_line_keep_their_type() -> None:
+    from dsposer_ros.launching import ros_arg
+
+    assert ros_arg("") == "''"  # an empty string, not a missing value
+    assert ros_arg("true") == "'true'" and ros_arg("1.5") == "'1.5'"  # strings, not bool/double
+    assert ros_arg("/hmd/pose") == "/hmd/pose" and ros_arg("openxr") == "openxr"
+    assert ros_arg("a: b") == "'a: b'" and ros_arg("it's") == "it's"
+    assert ros_arg(True) == "true" and ros_arg(2) == "2" and ros_arg(["a", 1]) == "['a',1]"

@@ -45,6 +45,11 @@ class HeadsetInputNode(Node):
         self.convention = declare(
             self, "convention", "rep103", f"Convention of every input: {', '.join(CONVENTIONS)}."
         )
+        self.hands_convention = declare(
+            self, "hands_convention", "",
+            "Convention of the hand poses where it is not the head's (hands from another "
+            "driver); empty: `convention`.",
+        )  # fmt: skip
         self.world_frame = declare(self, "world_frame", "world", "Frame of the outputs.")
         head_topic = declare(self, "head_input_topic", "/headset/head", "Driver's head pose.")
         left = declare(self, "left_hand_topic", "", "Driver's left hand pose (empty: none).")
@@ -78,12 +83,14 @@ class HeadsetInputNode(Node):
             self, "align_forward", False, "Turn the world so the wearer starts facing +x."
         )
         self.diagnostics = DiagnosticsReporter(self)
+        self.hands_convention = self.hands_convention or self.convention
         try:
             basis(self.convention)
+            basis(self.hands_convention)
         except ConventionError as err:
             self.diagnostics.error(str(err))
             self.get_logger().error(f"{err}: passing nothing on")
-            self.convention = ""
+            self.convention = self.hands_convention = ""
         self.calibration: HeadsetCalibration | None = (
             HeadsetCalibration(floor_source="not calibrated") if self.calibration_s <= 0 else None
         )
@@ -117,10 +124,12 @@ class HeadsetInputNode(Node):
                 )  # fmt: skip
         steady_timer(self, 0.02, self.diagnostics.guard(self._release))
         self.diagnostics.set_value("convention", self.convention or "invalid")
+        self.diagnostics.set_value("hands convention", self.hands_convention or "invalid")
         self.get_logger().info(
             f"{head_topic} ({self.convention}) -> {self.head_output}"
             + (
-                f", hands {left or '-'} / {right or '-'} -> {hands_output}"
+                f", hands {left or '-'} / {right or '-'} ({self.hands_convention}) -> "
+                f"{hands_output}"
                 if self.hands_pub
                 else ""
             )
@@ -134,7 +143,7 @@ class HeadsetInputNode(Node):
         except InvalidInputError as err:
             self.diagnostics.drop(f"hand pose: {err.reason}")
             return
-        pos, q = to_rep103(position, quat, self.convention)
+        pos, q = to_rep103(position, quat, self.hands_convention)
         self.hands[side].append((stamp, pos, q))
         self.hand_arrival[side] = time.monotonic()
         self._release()

@@ -34,11 +34,13 @@ def _pose(t_s: float, pos: np.ndarray, quat: np.ndarray | None) -> PoseStamped:
     return stamped(msg, round(t_s * 1e9), "driver")
 
 
-def _publish_driver_stream(probe: Probe, s: StreamSamples, convention: str, lift: float) -> None:
+def _publish_driver_stream(
+    probe: Probe, s: StreamSamples, convention: str, lift: float, hands_convention: str = ""
+) -> None:
     head = probe.publisher(PoseStamped, "/headset/head")
     hands = [probe.publisher(PoseStamped, t) for t in ("/headset/left", "/headset/right")]
     pos, quat = from_rep103(s.positions - [0, 0, lift], s.quats_xyzw, convention)
-    wrists, _ = from_rep103(s.hand_positions - [0, 0, lift], None, convention)
+    wrists, _ = from_rep103(s.hand_positions - [0, 0, lift], None, hands_convention or convention)
     rng = np.random.default_rng(0)
     assert probe.wait_for_subscribers()
     for i, t in enumerate(s.stamps_s):
@@ -49,22 +51,25 @@ def _publish_driver_stream(probe: Probe, s: StreamSamples, convention: str, lift
         probe.spin_for(0.004)
 
 
-@pytest.mark.parametrize(("convention", "lift"), [("openxr", 0.0), ("unity", 1.5)])
+@pytest.mark.parametrize(("convention", "hands_convention", "lift"),
+                         [("openxr", "", 0.0), ("unity", "", 1.5), ("steamvr", "rep103", 0.0)])
 def test_driver_streams_in_any_convention_give_the_same_input(
-    tmp_path, rclpy_context, walk, convention: str, lift: float
+    tmp_path, rclpy_context, walk, convention: str, hands_convention: str, lift: float
 ) -> None:
     """lift: the driver's tracking space is LOCAL (head ~0.1 m): calibration lifts it by the
-    wearer's height, so the output is the original up to one constant height."""
+    wearer's height, so the output is the original up to one constant height.
+    hands_convention: the hands from another driver than the head (its own convention)."""
     probe = Probe(rclpy_context)
     heads = probe.collect(PoseStamped, "/hmd/pose")
     hands = probe.collect(HandObservations, "/hands/device")
     params = {
         "convention": convention, "left_hand_topic": "/headset/left",
         "right_hand_topic": "/headset/right", "calibration_s": 1.0, "hand_wait_s": 0.5,
+        "hands_convention": hands_convention,  # "" (the head's) passed as such
     }  # fmt: skip
     with ProcessGraph(tmp_path / "logs") as graph:
         node = graph.start("headset_input", params)
-        _publish_driver_stream(probe, walk, convention, lift)
+        _publish_driver_stream(probe, walk, convention, lift, hands_convention)
         n = len(walk.stamps_s)
         assert probe.spin_until(lambda: len(heads) >= n and len(hands) >= n, 20), node.log()
         assert node.popen.poll() is None
