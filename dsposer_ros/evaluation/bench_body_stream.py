@@ -48,11 +48,15 @@ def stream_inputs(
     imputer_dir: Path | None = None, min_frames: int = 10, max_gap_s: float = 0.5,
     restarts: Collection[int] = (),
 ) -> StreamInputs:  # fmt: skip
-    """A bag's head poses and the imputed windows for them (head_rate_hz 60: a pose halfway
-    between each two frames, the windows on the bag's frames). As the imputation node, a gap
+    """A bag's head poses and the imputed windows for them (head_rate_hz 60 or 90: one or two
+    poses evenly between each two frames, the windows on the bag's frames). As the imputation
+    node, a gap
     longer than `max_gap_s` between takes starts the window afresh, and a window is due once
     `min_frames` frames exist (config/imputation.yaml). At the bag frames in `restarts` the
     window starts afresh too, the head stream going on (as if the imputer had just started)."""
+    if head_rate_hz % 30 or head_rate_hz <= 0:
+        raise ValueError(f"head_rate_hz must be a multiple of the bags' 30 Hz, got {head_rate_hz}")
+    between = head_rate_hz // 30 - 1  # head poses between two bag frames
     imputer = HandTrajectoryImputer.from_directory(
         imputer_dir or find_resource("models/hand_imputer"), threads=1
     )
@@ -77,16 +81,14 @@ def stream_inputs(
         gap = i > 0 and pose.stamp_ns - poses[i - 1].stamp_ns > max_gap_s * 1e9
         if gap or i in restarts:
             sliding.reset()
-        if head_rate_hz == 60 and i > 0 and not gap:
-            prev = poses[i - 1]
-            q = prev.quat_xyzw + (quat if np.dot(prev.quat_xyzw, quat) >= 0 else -quat)
-            out.heads.append(
-                HeadPose(
-                    (prev.stamp_ns + pose.stamp_ns) // 2,
-                    (prev.position + pose.position) / 2,
-                    q / np.linalg.norm(q),
-                )
-            )
+        for k in range(1, between + 1) if i > 0 and not gap else ():
+            prev, f = poses[i - 1], k / (between + 1)
+            q = (1 - f) * prev.quat_xyzw + f * (quat if np.dot(prev.quat_xyzw, quat) >= 0
+                                                else -quat)  # fmt: skip
+            out.heads.append(HeadPose(
+                prev.stamp_ns + round(f * (pose.stamp_ns - prev.stamp_ns)),
+                (1 - f) * prev.position + f * pose.position, q / np.linalg.norm(q),
+            ))  # fmt: skip
         out.heads.append(HeadPose(pose.stamp_ns, pose.position, quat))
         sliding.push(Frame(pose.stamp_ns, pose.position, quat, vectors, visible))
         if sliding.due():

@@ -145,6 +145,26 @@ def test_60_hz_head_input_and_a_bad_window(tmp_path, rclpy_context, body_model) 
     assert "Traceback" not in node.log()
 
 
+def test_90_hz_head_input_gets_a_body_per_head_pose(tmp_path, rclpy_context, body_model) -> None:
+    """Three head poses per model frame (a 90 Hz headset): each gets its own body, in order,
+    the ones between model frames carried with the head (config/body_generator.yaml)."""
+    inputs = body_inputs(find_resource("bags/bandai_test_walk"), frames=60, head_rate_hz=90)
+    heads = [stamp_ns(h.header.stamp) for h in inputs.heads]
+    assert len(heads) == 3 * 60 - 2 and np.all(np.diff(heads) > 0)
+    probe = Probe(rclpy_context)
+    bodies = probe.collect(BodyPose, "/body/pose")
+    with ProcessGraph(tmp_path / "logs") as graph:
+        node = start(graph, body_model)
+        replay(probe, inputs, bodies, max(inputs.windows) + 1, node.log)
+        assert node.popen.poll() is None
+    stamps = [stamp_ns(b.header.stamp) for b in bodies]
+    assert stamps == heads[: max(inputs.windows) + 1]
+    joints = np.array([[pose_to_numpy(p)[0] for p in b.poses] for b in bodies])
+    assert np.isfinite(joints).all()
+    # bodies between model frames move with the head: no frozen copies of the frame before
+    assert np.all(np.abs(np.diff(joints[:, skeleton.HEAD], axis=0)).max(axis=1) > 0)
+
+
 def test_a_burst_of_live_windows_with_a_queue_of_one(tmp_path, rclpy_context, body_model) -> None:
     """The body generator as config/live.yaml sets it (window_queue_depth 1, windows afresh,
     coupled sampling, smoothing): windows that arrive while one is generated give way to the
