@@ -115,7 +115,7 @@ def test_monitor_against_a_replayed_bag(tmp_path: Path, rclpy_context: object) -
             if proc.poll() is None:
                 proc.kill()
     output = "".join(monitor_out)
-    for node in ("/bag_player", "/hand_detection", "/imputation"):
+    for node in ("/bag_player", "/hand_detection", "/imputation", "/body_generator"):
         assert re.search(rf"^{node}\s+(OK|WARN)\s", output, re.M), output
     # The bag's 30 Hz while it plays (a 2 s window: some report falls inside the playback).
     assert any(25 < r < 35 for r in rates(output, "/hmd/pose")), output
@@ -130,6 +130,10 @@ def test_monitor_against_a_replayed_bag(tmp_path: Path, rclpy_context: object) -
     assert re.search(r"^/imputation\s+(OK|WARN)\s+active", output, re.M), output
     assert re.search(r"/imputation\s+window fill\s+40/40", output), output
     assert re.search(r"/imputation\s+latency \(ms\) /hands/imputed\s+p50", output), output
+    # the chain's end: a body per head pose, its latency from the head pose's stamp
+    assert any(25 < r < 35 for r in rates(output, "/body/pose")), output
+    assert re.search(r"^/body/pose\s+[\d.]+\s+\d+\s+p50 [\d.]+ / p95", output, re.M), output
+    assert re.search(r"/body_generator\s+latency \(ms\) /body/pose\s+p50", output), output
 
 
 def test_monitor_once_without_a_graph_reports_and_exits() -> None:
