@@ -2,7 +2,8 @@
 makes (nothing else is reachable), each side with a profile from `dsposer dds-profile`.
 
 Host A (the headset's) publishes head poses and hand observations and runs the imputation node;
-host B (a server) runs the body generator on what comes over the link and receives its bodies.
+host B (a server) runs the body generator (the diffusion model, as live) on what comes over the
+link and receives its bodies. Both on ROS_DOMAIN_ID 7, as the README's recipe.
 Once with unicast discovery between the two peers, once through a Fast DDS discovery server on
 host B (networks without multicast).
 """
@@ -84,6 +85,7 @@ SERVER = textwrap.dedent(
 def _env(profile: Path) -> dict[str, str]:
     env = dict(os.environ)
     env["DSPOSER_DDS_PROFILE"] = str(profile)
+    env["ROS_DOMAIN_ID"] = "7"  # not the default 0: the README's two-host recipe sets one
     from dsposer_ros.dds import apply_dds_environment
 
     return dict(apply_dds_environment(env))
@@ -117,7 +119,7 @@ def test_bodies_come_from_the_other_host(tmp_path: Path, discovery: str) -> None
         )  # fmt: skip
         generator = subprocess.Popen(
             hosts.command(1, [python, "-m", "dsposer_ros.nodes.body_generator", "--ros-args",
-                              "-p", f"model_dir:={find_resource('models/body_regressor')}"]),
+                              "-p", f"model_dir:={find_resource('models/body_generator')}"]),
             env=env_b_client, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
         )  # fmt: skip
         headset = subprocess.Popen(hosts.command(0, [python, str(tmp_path / "headset.py")]),
