@@ -14,7 +14,9 @@ stopping for 5 s, and a SIGKILL of each node, started again as `dsposer up` star
 
 Per fault: recovery, from the end of the fault (a kill: the restarted node's /hmd/pose
 subscription discovered) until the bodies on /body/pose answer the head poses published since,
-steadily (soak_faults.recovery_s), in seconds and windows (40 model frames at 30 fps). Per node:
+steadily (soak_faults.recovery_s), in seconds and windows (40 model frames at 30 fps); for a
+kill also `outage_s`, from the kill itself (the new process's start included: reported, not
+judged). Per node:
 PID(s), RSS (VmRSS) after the warm-up, at the end and the max, deaths nobody asked for, drops by
 reason from /diagnostics (those of killed processes added), internal errors. Fails (exit 1) if a
 node died on its own or is not running at the end, a recovery took longer than one window or
@@ -269,6 +271,9 @@ class Soak:
             f["first_body_s"] = None if first is None else round(first, 3)
             f["recovery_windows"] = None if r is None else round(r / sf.WINDOW_S, 2)
             f["within_one_window"] = r is not None and r <= sf.WINDOW_S
+            if f["kind"].startswith("kill_") and r is not None:
+                # from the kill itself: the process's own start (Python, rclpy, the model) too
+                f["outage_s"] = round(f["end_s"] - f["at_s"] + r, 3)
         nodes: dict[str, dict[str, Any]] = {}
         drops: dict[str, dict[str, int]] = {}
         for name, node in self.nodes.items():
@@ -295,6 +300,7 @@ class Soak:
             k["recovery_s"].append(f.get("recovery_s"))
             if "restart_s" in f:
                 k["restart_s"].append(f["restart_s"])
+                k.setdefault("outage_s", []).append(f.get("outage_s"))
         answered = {s for s, _ in bodies}
         problems = sf.verdict(self.faults, nodes)
         missing = sorted(set(sf.KINDS) - set(by_kind))
