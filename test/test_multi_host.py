@@ -1,7 +1,8 @@
 """The graph split across two hosts: two network namespaces joined by a veth pair that the test
 makes (nothing else is reachable), each side with a profile from `dsposer dds-profile`.
 
-Host A (the headset's) publishes head poses and hand observations and runs the imputation node;
+Host A (the headset's) publishes head poses and its device hand tracking and runs hand detection
+(device mode) and the imputation node;
 host B (a server) runs the body generator (the diffusion model, as live) on what comes over the
 link and receives its bodies. Both on ROS_DOMAIN_ID 7, as the README's recipe.
 Once with unicast discovery between the two peers, once through a Fast DDS discovery server on
@@ -36,26 +37,27 @@ HEADSET = textwrap.dedent(
     node = rclpy.create_node("headset_probe")
     qos = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
     heads = node.create_publisher(PoseStamped, "/hmd/pose", qos)
-    hands = node.create_publisher(HandObservations, "/hands/observations", qos)
+    hands = node.create_publisher(HandObservations, "/hands/device", qos)
     deadline = time.monotonic() + 40
-    # head poses go to both hosts: the imputation here and the body generator there
-    # and the windows' way to host B (the generator and the server listen) is known here too
+    # head poses go to both hosts: hand detection and the imputation here, the body generator
+    # there; and the windows' way to host B (the generator and the server listen) is known here
     while time.monotonic() < deadline and not (
-        heads.get_subscription_count() >= 2 and hands.get_subscription_count()
+        heads.get_subscription_count() >= 3 and hands.get_subscription_count()
         and node.count_subscribers("/hands/imputed") >= 2
         and node.count_publishers("/body/pose") >= 1):
         rclpy.spin_once(node, timeout_sec=0.1)
-    time.sleep(2.0)  # and matched by the imputation node as well (volatile: none may be lost)
+    time.sleep(2.0)  # and matched by the nodes as well (volatile: none may be lost)
     for i in range(80):
         stamp = to_stamp(1_700_000_000_000_000_000 + i * 33_333_333)
         h = PoseStamped(); h.header.stamp = stamp; h.header.frame_id = "world"
         h.pose = numpy_to_pose(np.array([0.5 + 0.01 * i, 0.0, 1.6]))
         o = HandObservations(); o.header = h.header
         q = np.array([0.0, 0.0, 0.0, 1.0])
-        o.left = hand_observation(i % 10 < 3, np.array([0.8, 0.2, 1.1]), q, source=3)
-        o.right = hand_observation(i % 7 == 0, np.array([0.8, -0.2, 1.1]), q, source=3)
+        o.left = hand_observation(i % 10 < 3, np.array([0.8, 0.2, 1.1]), q, source=2)
+        o.right = hand_observation(i % 7 == 0, np.array([0.8, -0.2, 1.1]), q, source=2)
         heads.publish(h); hands.publish(o)
         rclpy.spin_once(node, timeout_sec=0.01)
+        time.sleep(0.02)  # about the headset's 30 Hz: hand detection reads best effort
     heads.wait_for_all_acked(rclpy.duration.Duration(seconds=10))
     hands.wait_for_all_acked(rclpy.duration.Duration(seconds=10))
     time.sleep(3)
@@ -112,6 +114,11 @@ def test_bodies_come_from_the_other_host(tmp_path: Path, discovery: str) -> None
         server = subprocess.Popen(hosts.command(1, [python, str(tmp_path / "server.py")]),
                                   env=env_b, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                   text=True)  # fmt: skip
+        detection = subprocess.Popen(
+            hosts.command(0, [python, "-m", "dsposer_ros.nodes.hand_detection", "--ros-args",
+                              "-p", "mode:=device"]),
+            env=env_a, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        )  # fmt: skip
         imputation = subprocess.Popen(
             hosts.command(0, [python, "-m", "dsposer_ros.nodes.imputation", "--ros-args",
                               "-p", f"model_dir:={model}"]),
@@ -128,10 +135,11 @@ def test_bodies_come_from_the_other_host(tmp_path: Path, discovery: str) -> None
         try:
             out, _ = server.communicate(timeout=90)
         finally:
-            for p in (headset, imputation, generator, server):
+            for p in (headset, detection, imputation, generator, server):
                 p.terminate()
             logs = {n: p.communicate(timeout=20)[0] for n, p in
-                    (("imputation", imputation), ("generator", generator),
+                    (("detection", detection), ("imputation", imputation),
+                     ("generator", generator),
                      ("headset", headset))}  # fmt: skip
     assert server.returncode == 0, (out, logs)
     assert "windows" in out and "[20, 40" in out, out
