@@ -85,6 +85,7 @@ def _cmd_up(args: argparse.Namespace) -> int:
         record=str(args.record or ""), params_file=str(args.params_file or ""),
         namespace=args.namespace, remaps=tuple(parse_remap(r) for r in args.remap),
         overrides=overrides, headset=args.headset or "", foxglove=args.foxglove,
+        only=tuple(args.nodes),
     )  # fmt: skip
     return run(plan(options), args.log_dir, one_process=args.one_process)
 
@@ -193,6 +194,9 @@ def build_parser() -> argparse.ArgumentParser:
                     choices=["rep103", "openxr", "steamvr", "unity"],
                     help="a headset driver's convention: start headset_input to convert its "
                     "poses (topics in config/headset_input.yaml); hands: device mode")  # fmt: skip
+    up.add_argument("--nodes", nargs="+", default=[], metavar="NODE",
+                    help="start only these nodes (the graph split across hosts: each host its "
+                    "share, e.g. hand_detection imputation / body_generator)")  # fmt: skip
     up.add_argument("--one-process", action="store_true",
                     help="every node in this process (multi-threaded executor)")  # fmt: skip
     up.add_argument("--record", type=Path, default=None, help="record the chain into this bag")

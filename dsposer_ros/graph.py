@@ -75,6 +75,9 @@ class GraphOptions:
     # Follow /clock; None: with a bag (set it for `ros2 bag play --clock` beside the graph).
     use_sim_time: bool | None = None
     foxglove: bool = False  # serve the topics to Foxglove (nodes/foxglove_bridge.py)
+    # Of the nodes the options select, start only these (the graph split across hosts: each
+    # host starts its share with its own DDS profile). Empty: all.
+    only: tuple[str, ...] = ()
     # node name -> more parameters (e.g. video mode's camera parameters read from the bag)
     overrides: dict[str, dict[str, Any]] = field(default_factory=dict)
 
@@ -195,6 +198,9 @@ def plan(options: GraphOptions, config_dir: Path | None = None) -> list[PlannedN
         from dsposer_ros.signals.conventions import basis
 
         basis(options.headset)  # an unknown convention is an error before anything starts
+    unknown = sorted(set(options.only) - {e.name for e in NODES})
+    if unknown:
+        raise DsposerError(f"nodes {unknown}: expected names of {[e.name for e in NODES]}")
     if config_dir is None:
         from dsposer_ros.resources import find_resource
 
@@ -206,8 +212,14 @@ def plan(options: GraphOptions, config_dir: Path | None = None) -> list[PlannedN
     if options.params_file:
         detection_files.append(Path(options.params_file))
     player_options = replace(options, mode=options.mode or configured_mode(detection_files))
-    for entry in NODES:
-        if not entry.selected(options):
+    chosen_nodes = [e for e in NODES if e.selected(options)]
+    missing = sorted(set(options.only) - {e.name for e in chosen_nodes})
+    if missing:
+        raise DsposerError(f"nodes {missing} are not part of this run (bag_player needs a bag, "
+                           "bag_recorder a recording, headset_input a headset, foxglove_bridge "
+                           "foxglove)")  # fmt: skip
+    for entry in chosen_nodes:
+        if options.only and entry.name not in options.only:
             continue
         files = [Path(config_dir) / f"{entry.name}.yaml"]
         files = [f for f in files if f.is_file()]
@@ -245,6 +257,7 @@ def options_from_launch(arguments: dict[str, str]) -> GraphOptions:
         params_file=arguments.get("params_file", ""), namespace=arguments.get("namespace", ""),
         remaps=remaps, headset=arguments.get("headset", ""),
         foxglove=arguments.get("foxglove", "").strip().lower() in ("true", "1"),
+        only=tuple(arguments.get("nodes", "").replace(",", " ").split()),
     )  # fmt: skip
 
 
@@ -265,4 +278,6 @@ LAUNCH_ARGUMENTS = {
     "headset": ("", "a headset driver's convention (rep103, openxr, steamvr, unity): start "
                     "headset_input to convert its poses (config/headset_input.yaml); empty: none"),
     "foxglove": ("false", "true: serve the topics to Foxglove on ws://127.0.0.1:8765"),
+    "nodes": ("", "start only these nodes (comma-separated names, e.g. hand_detection,imputation "
+                  "on the headset's host); empty: all"),
 }  # fmt: skip

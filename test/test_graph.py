@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 import yaml
 
+from dsposer_ros.errors import DsposerError
 from dsposer_ros.graph import NODES, GraphOptions, plan
 from dsposer_ros.launching import node_command
 from dsposer_ros.resources import REPO_ROOT
@@ -183,3 +184,16 @@ def test_parameter_values_on_the_command_line_keep_their_type() -> None:
     assert ros_arg("/hmd/pose") == "/hmd/pose" and ros_arg("openxr") == "openxr"
     assert ros_arg("a: b") == "'a: b'" and ros_arg("it's") == "it's"
     assert ros_arg(True) == "true" and ros_arg(2) == "2" and ros_arg(["a", 1]) == "['a',1]"
+
+
+def test_a_host_starts_only_its_share_of_the_graph() -> None:
+    headset_side = plan(GraphOptions(mode="device", only=("hand_detection", "imputation")))
+    assert [n.name for n in headset_side] == ["hand_detection", "imputation"]
+    assert [n.name for n in plan(GraphOptions(only=("body_generator",)))] == ["body_generator"]
+    with pytest.raises(DsposerError, match="expected names"):
+        plan(GraphOptions(only=("body_gen",)))
+    with pytest.raises(DsposerError, match="not part of this run"):
+        plan(GraphOptions(only=("bag_player",)))  # no bag to play
+    launch = load_launch_file()
+    assert [n["name"] for n in launch.launch_nodes({"nodes": "hand_detection,imputation"})] == [
+        "hand_detection", "imputation"]  # fmt: skip

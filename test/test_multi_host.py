@@ -21,7 +21,6 @@ import pytest
 from helpers.netns import netns_refusal, two_hosts
 
 from dsposer_ros.dds_profiles import client_profile, peers_profile, server_profile
-from dsposer_ros.resources import find_resource
 
 REFUSAL = netns_refusal()
 pytestmark = pytest.mark.skipif(REFUSAL is not None, reason=REFUSAL or "")
@@ -108,25 +107,21 @@ def test_bodies_come_from_the_other_host(tmp_path: Path, discovery: str) -> None
             paths.append(tmp_path / name)
             paths[-1].write_text(text)
         env_a, env_b, env_b_client = (_env(p) for p in paths)
-        model = str(find_resource("models/hand_imputer"))
         python = sys.executable
         # host B first: with a discovery server, it is the server
         server = subprocess.Popen(hosts.command(1, [python, str(tmp_path / "server.py")]),
                                   env=env_b, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                   text=True)  # fmt: skip
-        detection = subprocess.Popen(
-            hosts.command(0, [python, "-m", "dsposer_ros.nodes.hand_detection", "--ros-args",
-                              "-p", "mode:=device"]),
-            env=env_a, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-        )  # fmt: skip
-        imputation = subprocess.Popen(
-            hosts.command(0, [python, "-m", "dsposer_ros.nodes.imputation", "--ros-args",
-                              "-p", f"model_dir:={model}"]),
+        # each host starts its share of the graph, as the README's recipe
+        up = [python, "-m", "dsposer_ros.cli", "up"]
+        headset_side = subprocess.Popen(
+            hosts.command(0, [*up, "--mode", "device", "--nodes", "hand_detection", "imputation",
+                              "--log-dir", str(tmp_path / "logs_a")]),
             env=env_a, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
         )  # fmt: skip
         generator = subprocess.Popen(
-            hosts.command(1, [python, "-m", "dsposer_ros.nodes.body_generator", "--ros-args",
-                              "-p", f"model_dir:={find_resource('models/body_generator')}"]),
+            hosts.command(1, [*up, "--nodes", "body_generator",
+                              "--log-dir", str(tmp_path / "logs_b")]),
             env=env_b_client, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
         )  # fmt: skip
         headset = subprocess.Popen(hosts.command(0, [python, str(tmp_path / "headset.py")]),
@@ -135,11 +130,10 @@ def test_bodies_come_from_the_other_host(tmp_path: Path, discovery: str) -> None
         try:
             out, _ = server.communicate(timeout=90)
         finally:
-            for p in (headset, detection, imputation, generator, server):
+            for p in (headset, headset_side, generator, server):
                 p.terminate()
             logs = {n: p.communicate(timeout=20)[0] for n, p in
-                    (("detection", detection), ("imputation", imputation),
-                     ("generator", generator),
+                    (("headset side", headset_side), ("generator", generator),
                      ("headset", headset))}  # fmt: skip
     assert server.returncode == 0, (out, logs)
     assert "windows" in out and "[20, 40" in out, out
