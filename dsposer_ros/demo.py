@@ -20,7 +20,7 @@ from pathlib import Path
 
 from dsposer_ros.bags.io import BagReader
 from dsposer_ros.errors import DsposerError
-from dsposer_ros.graph import EVALUATION_TOPICS, PLAYED_TOPICS, PROGRESS_TOPICS, RECORDED_TOPICS
+from dsposer_ros.graph import EVALUATION_TOPICS, PLAYED_TOPICS, GraphOptions, plan
 from dsposer_ros.launching import NodeProcess, ProcessGraph
 from dsposer_ros.resources import find_resource
 
@@ -49,41 +49,39 @@ def run_demo(
     recorded = out_dir / "recorded"
     out_dir.mkdir(parents=True, exist_ok=True)
     print(f"demo: replaying {source} ({duration_s:.1f} s); logs in {out_dir}/logs")
+    # One onnxruntime thread per model node: the graph's processes share the cores, and a
+    # second spinning intra-op thread only takes them from the other nodes.
+    overrides: dict[str, dict[str, object]] = {
+        # every topic it plays waited for (the bag has one image topic at most)
+        "bag_player": {"topics": played, "wait_for_topics": played}, "imputation": {"threads": 1},
+        "body_generator": {"threads": 1},
+    }  # fmt: skip
+    if mode == "video":
+        overrides["hand_detection"] = video_params_from_bag(source)
+    if model_dir is not None:
+        overrides["imputation"]["model_dir"] = str(model_dir)
+    elif mode == "device" and position_only_hands(source):
+        # Some devices' hand tracking and Ego-Exo4D's annotations (`dsposer convert egoexo`)
+        # give wrist positions only, as video does (graph.py picks that model for video).
+        overrides["imputation"]["model"] = "hand_imputer_position"
+    if generator_dir is not None:
+        overrides["body_generator"]["model_dir"] = str(generator_dir)
+    # The graph `dsposer up --bag --record` starts (graph.py, one description of it), the
+    # player started last, once the nodes are up.
+    nodes = {n.name: n for n in plan(GraphOptions(
+        bag=str(source), rate=rate, mode=mode, record=str(recorded), overrides=overrides,
+    ))}  # fmt: skip
     with ProcessGraph(out_dir / "logs") as graph:
-        recorder = graph.start(
-            "bag_recorder",
-            {"output": str(recorded), "topics": RECORDED_TOPICS, "overwrite": True,
-             "use_sim_time": True},
-        )  # fmt: skip
-        detection_params: dict[str, object] = {"mode": mode, "use_sim_time": True}
-        if mode == "video":
-            detection_params.update(video_params_from_bag(source))
-        detection = graph.start("hand_detection", detection_params)
-        # One onnxruntime thread: the graph's four processes share the cores, and a second
-        # spinning intra-op thread only takes them from the other nodes.
-        imputation_params: dict[str, object] = {"use_sim_time": True, "threads": 1}
-        if model_dir is not None:
-            imputation_params["model_dir"] = str(model_dir)
-        elif mode == "video" or (mode == "device" and position_only_hands(source)):
-            # Video gives wrist positions only (video.publish_orientation is off); so do some
-            # devices' hand tracking and Ego-Exo4D's annotations (`dsposer convert egoexo`).
-            imputation_params["model"] = "hand_imputer_position"
-        imputation = graph.start("imputation", imputation_params)
-        generator_params: dict[str, object] = {"use_sim_time": True, "threads": 1}
-        if generator_dir is not None:
-            generator_params["model_dir"] = str(generator_dir)
-        generator = graph.start("body_generator", generator_params)
+        recorder = graph.start_planned(nodes["bag_recorder"])
+        detection = graph.start_planned(nodes["hand_detection"])
+        imputation = graph.start_planned(nodes["imputation"])
+        generator = graph.start_planned(nodes["body_generator"])
         _wait_for_log(imputation, "active", startup_timeout_s)
         _wait_for_log(generator, "active", startup_timeout_s)
         _wait_for_log(recorder, "recording /body/pose", startup_timeout_s)
         if before_play is not None:
             before_play()
-        player = graph.start(
-            "bag_player",
-            {"bag": str(source), "rate": rate, "topics": played, "wait_for_subscribers_s": 20.0,
-             "flow.progress_topics": list(PROGRESS_TOPICS),
-             "flow.max_lead_s": list(PROGRESS_TOPICS.values())},
-        )  # fmt: skip
+        player = graph.start_planned(nodes["bag_player"])
         limit = startup_timeout_s + (duration_s / rate if rate > 0 else duration_s) * 3
         if graph.wait(player, limit) != 0:
             raise DsposerError(f"bag_player failed; log:\n{player.log()[-2000:]}")

@@ -151,6 +151,13 @@ class ProcessGraph:
             cmd += ["-p", f"{key}:={ros_arg(value)}"]
         for src, dst in (remap or {}).items():
             cmd += ["-r", f"{src}:={dst}"]
+        return self._launch(name, cmd)
+
+    def start_planned(self, node: Any) -> NodeProcess:
+        """A graph.PlannedNode (graph.plan), its output to <log_dir>/<name>.log only."""
+        return self._launch(node.name, node_command(node))
+
+    def _launch(self, name: str, cmd: list[str]) -> NodeProcess:
         log_path = self.log_dir / f"{name}.log"
         with log_path.open("wb") as log:
             popen = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=self.env)
