@@ -24,6 +24,7 @@ Prints the tables, then one JSON line (also written to --out).
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
 import platform
@@ -143,6 +144,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--live-decode", nargs="*", choices=("expected", "draws"), default=None,
                    help="live rows with the body decoded from the expected codes and / or as the "
                         "mean of the draws (default: as live.yaml)")  # fmt: skip
+    p.add_argument("--live-refine", nargs="*", choices=("off", "on"), default=None,
+                   help="live rows without / with the body refiner, interleaved (default: "
+                   "live.yaml's)")  # fmt: skip
     p.add_argument("--out", type=Path, default=Path("bench_generator.json"))
     args = p.parse_args(argv)
     data = load_val(args.data, args.windows)
@@ -192,21 +196,24 @@ def main(argv: list[str] | None = None) -> int:
     live = generator_options(live_settings())
     report["live_options"], report["live_table"] = live, []
     decodes = [d == "expected" for d in args.live_decode] if args.live_decode else [None]
-    for samples in args.live_samples:
-        for expected in decodes:  # interleaved, so the two decodings see the same machine
-            opts = {**live, "samples": samples}
-            if expected is not None:
-                opts["decode_expected"] = expected
-            g = load_body_generator(args.model, threads=args.threads, **opts)
-            row = {"samples": samples, "decode_expected": bool(opts.get("decode_expected")),
-                   **accuracy(g, data),
-                   "live_latency": latency(g, data, args.runs, args.warmup, newest=2)}  # fmt: skip
-            report["live_table"].append(row)
-            lat = row["live_latency"]
-            print(f"live.yaml {live}, here {samples} samples, decode_expected "
-                  f"{row['decode_expected']}: MPJPE {row['mpjpe_cm']:.2f}, jitter "
-                  f"{row['jitter']:.2f}, p50 {lat['p50_ms']:.1f} / p99 "
-                  f"{lat['p99_ms']:.1f} ms")  # fmt: skip
+    refines = [r == "on" for r in args.live_refine] if args.live_refine else [None]
+    # interleaved, so the settings compared see the same machine
+    for samples, expected, refine in itertools.product(args.live_samples, decodes, refines):
+        opts = {**live, "samples": samples}
+        if expected is not None:
+            opts["decode_expected"] = expected
+        if refine is not None:
+            opts["refine"] = refine
+        g = load_body_generator(args.model, threads=args.threads, **opts)
+        row = {"samples": samples, "decode_expected": bool(opts.get("decode_expected")),
+               "refine": bool(opts.get("refine", g.refine)), **accuracy(g, data),
+               "live_latency": latency(g, data, args.runs, args.warmup, newest=2)}  # fmt: skip
+        report["live_table"].append(row)
+        lat = row["live_latency"]
+        print(f"live.yaml {live}, here {samples} samples, decode_expected "
+              f"{row['decode_expected']}, refine {row['refine']}: MPJPE {row['mpjpe_cm']:.2f}, "
+              f"jitter {row['jitter']:.2f}, p50 {lat['p50_ms']:.1f} / p99 "
+              f"{lat['p99_ms']:.1f} ms")  # fmt: skip
     line = json.dumps(report)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(line + "\n")
