@@ -39,6 +39,9 @@ body_generator:
     # 2.92 cm / 1.26x (4.0x) for the mean of 16 draws (session 10) and 2.92 / 1.63x for 4.
     decode_expected: true
     num_samples: 4
+    # That body corrected by the body refiner from the head and the imputed hands (the model
+    # card): validation windows 2.58 -> 2.31 cm at these settings (the regressor: 2.38).
+    refine: true
     # Stride-1 windows answer each frame from a window's newest frame, where independent samples
     # flicker: jitter 5.5x the ground truth's on the demo bag, 2.1x with this (MPJPE +0.07 cm;
     # `python -m dsposer_ros.evaluation.bench_body_stream --stride 1 --smoothing off

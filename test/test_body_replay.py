@@ -14,16 +14,24 @@ import yaml
 from dsposer_ros import skeleton
 from dsposer_ros.bags.io import BagReader
 from dsposer_ros.demo import run_demo
-from dsposer_ros.inference.body_generator import default_offsets, load_body_generator
+from dsposer_ros.inference.body_generator import (
+    default_offsets,
+    generator_options,
+    load_with_options,
+)
 from dsposer_ros.inference.body_stream import BodyStream, HeadPose, ImputedWindow
 from dsposer_ros.inference.imputer import ImputedHands
 from dsposer_ros.resources import find_resource
 from dsposer_ros.ros.conversions import imputed_trajectory_to_numpy, pose_to_numpy, stamp_ns
 
 
-def generator_dir() -> Path:
+def node_params() -> dict:
     config = yaml.safe_load(find_resource("config/body_generator.yaml").read_text())
-    return find_resource(f"models/{config['/**']['ros__parameters']['model']}")
+    return config["/**"]["ros__parameters"]
+
+
+def generator_dir() -> Path:
+    return find_resource(f"models/{node_params()['model']}")
 
 
 @pytest.fixture(scope="module")
@@ -84,7 +92,8 @@ def test_the_graph_computes_what_the_same_code_computes_offline(replay: Path) ->
     """The node's stream (inference/body_stream.py) on the recorded head poses and windows, in
     the order the node met them (a window once the head stream passed its newest frame)."""
     heads, windows, bodies = _recorded(replay / "recorded")
-    generator = load_body_generator(generator_dir(), threads=1)
+    # the generator as the node's config file sets it up (the demo runs that config)
+    generator, _ = load_with_options(generator_dir(), 1, generator_options(node_params()))
     stream = BodyStream(generator, default_offsets(generator.meta), blend_frames=5,
                         rng=np.random.default_rng(0))  # fmt: skip
     offline = {}

@@ -206,7 +206,7 @@ def main(argv: list[str] | None = None) -> int:
             opts["refine"] = refine
         g = load_body_generator(args.model, threads=args.threads, **opts)
         row = {"samples": samples, "decode_expected": bool(opts.get("decode_expected")),
-               "refine": bool(opts.get("refine", g.refine)), **accuracy(g, data),
+               "refine": bool(getattr(g, "refine", False)), **accuracy(g, data),
                "live_latency": latency(g, data, args.runs, args.warmup, newest=2)}  # fmt: skip
         report["live_table"].append(row)
         lat = row["live_latency"]

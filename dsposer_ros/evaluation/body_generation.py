@@ -45,8 +45,9 @@ from dsposer_ros.inference.body_generator import load_body_generator
 from dsposer_ros.inference.hand_prior import fit_head_relative_mean
 
 
-def selected_rows(ablations: list[str]) -> list[str]:
-    """Rows to run: every non-ablation row, plus the named ablations ("all", "none" or names)."""
+def selected_rows(ablations: list[str], only: list[str] | None = None) -> list[str]:
+    """Rows to run: every non-ablation row, plus the named ablations ("all", "none" or names);
+    only: of those, just these."""
     if ablations == ["all"]:
         chosen = set(ABLATIONS)
     elif ablations in (["none"], []):
@@ -56,7 +57,11 @@ def selected_rows(ablations: list[str]) -> list[str]:
         if unknown:
             raise ValueError(f"unknown ablations {unknown}; expected names of {ABLATIONS}")
         chosen = set(ablations)
-    return [r for r in ROW_ORDER if r not in ABLATIONS or r in chosen]
+    if only:
+        unknown = sorted(set(only) - set(ROW_ORDER))
+        if unknown:
+            raise ValueError(f"unknown rows {unknown}; expected names of {ROW_ORDER}")
+    return [r for r in ROW_ORDER if (r not in ABLATIONS or r in chosen) and (not only or r in only)]
 
 
 def regime_cell(
@@ -84,10 +89,12 @@ def regime_cell(
 def evaluate(models: Models, args: Any) -> dict:
     """The whole table (see the module docstring); args as main() parses them."""
     rows, skipped = [], {}
-    for r in selected_rows(args.ablations):
+    for r in selected_rows(args.ablations, args.rows):
         try:
             if r in ABLATIONS:
                 models.ablation(r)
+            if r == "dsposer_refined":
+                models.refined()
             rows.append(r)
         except ModelError as err:  # e.g. the embedding on a model never trained with it
             skipped[r] = " ".join(str(err).split())
@@ -164,6 +171,36 @@ def load_models(args: Any) -> Models:
     )
 
 
+def merge_rows(table: dict, new: dict) -> dict:
+    """table with the rows of `new` written into its top-level rows and into each regime and
+    subset cell `new` has (rows it does not have are kept; gap_recovered recomputed)."""
+    from dsposer_ros.evaluation.body_rows import gap_recovered
+
+    def merge(old: dict, rows: dict) -> None:
+        old.update(rows)
+        order = [*(r for r in ROW_ORDER if r in old), *(r for r in old if r not in ROW_ORDER)]
+        for name in order:  # table order again: a new row among the others
+            old[name] = old.pop(name)
+        for name, g in gap_recovered(old).items():
+            old[name]["gap_recovered"] = g
+
+    if table.get("split") != new.get("split") or table.get("seed") != new.get("seed"):
+        raise ValueError("--merge-into: the table is of another split or seed")
+    merge(table["rows"], new["rows"])
+    for kind in ("by_regime", "by_subset"):
+        for cell, value in new.get(kind, {}).items():
+            if cell in table.get(kind, {}):
+                merge(table[kind][cell]["rows"], value["rows"])
+            else:
+                table.setdefault(kind, {})[cell] = value
+    table.setdefault("merged", []).append(
+        {"rows": sorted(new["rows"]), "cells": sorted([*new.get("by_regime", {}),
+                                                       *new.get("by_subset", {})]),
+         "seconds": new.get("seconds")}
+    )  # fmt: skip
+    return table
+
+
 def build_parser():
     import argparse
 
@@ -192,6 +229,19 @@ def build_parser():
         default=list(LIVE_ROWS),
         choices=ALL_LIVE_ROWS,
         help="live rows (stride 1, newest frame, smoothed as config/live.yaml); none: --live",
+    )
+    p.add_argument(
+        "--rows",
+        nargs="+",
+        default=None,
+        help="run only these rows (default: every row, the ablations as --ablations says)",
+    )
+    p.add_argument(
+        "--merge-into",
+        type=Path,
+        default=None,
+        help="write the rows run into this existing table (JSON; its other rows and cells kept, "
+        "its .md rewritten) instead of a new file",
     )
     p.add_argument("--regimes", nargs="+", default=list(REGIMES), choices=REGIMES)
     p.add_argument("--subsets", nargs="*", default=list(SUBSETS), choices=SUBSETS)
@@ -237,6 +287,8 @@ def main(argv: list[str] | None = None) -> int:
         "seconds": round(time.monotonic() - t0, 1),
     }
     out = args.out or Path(args.generator) / f"body_metrics_{args.split}.json"
+    if args.merge_into is not None:
+        out, result = args.merge_into, merge_rows(json.loads(args.merge_into.read_text()), result)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(finite_or_none(result), indent=1) + "\n")
     md = to_markdown(result)

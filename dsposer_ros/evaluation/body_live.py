@@ -45,7 +45,7 @@ LIVE_ROWS: Final = ("dsposer_live", "regression_live")
 ALL_LIVE_ROWS: Final = (*LIVE_ROWS, "dsposer_live_chained", "dsposer_live_afresh",
                         "dsposer_live_coupled", "dsposer_live_coupled8",
                         "dsposer_live_coupled16", "dsposer_live_expected4",
-                        "dsposer_live_expected16")  # fmt: skip
+                        "dsposer_live_expected16", "dsposer_live_refined")  # fmt: skip
 
 
 def _live_params(path: Path | None = None) -> dict[str, Any]:
@@ -98,6 +98,8 @@ ROW_SETTINGS: Final = {
     **{f"dsposer_live_expected{n}": (False, {"guidance": "mean", "coupled_sampling": True,
                                              "decode_expected": True, "samples": n})
        for n in (4, 16)},
+    # live.yaml's generation with the body refiner (inference/diffusion_generator.py, refine)
+    "dsposer_live_refined": (live_generation()[0], {**live_generation()[1], "refine": True}),
 }
 _FIELDS: Final = ("mean", "aleatoric", "epistemic", "observed")
 

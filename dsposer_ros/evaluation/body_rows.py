@@ -15,6 +15,8 @@ Rows (ROW_ORDER):
     interpolated_hands      the main model on linearly interpolated observed hands, no variance
     imputed_no_uncertainty  the main model on the imputed hands, guidance "mean"
     dsposer                 the main model at its defaults
+    dsposer_refined         the same, its body corrected by the body refiner (the generator's
+                            `refine` option; skipped for a generator without one)
     dsposer_<g>_<u>         ablations: guidance g (sample, dropout, embedding) with variance u
     regression              the deterministic regressor at its defaults
     dense_hands             the main model on ground-truth hands on every frame (the upper bound)
@@ -30,6 +32,7 @@ from typing import Any, Final
 import numpy as np
 
 from dsposer_ros.data.body_repr import encode_body
+from dsposer_ros.errors import ModelError
 from dsposer_ros.evaluation.body_metrics import summarise, window_metrics
 from dsposer_ros.evaluation.generalisation import EvalWindows
 from dsposer_ros.geometry import rot6d_to_matrix
@@ -54,6 +57,7 @@ ROW_ORDER: Final = (
     "interpolated_hands",
     "imputed_no_uncertainty",
     "dsposer",
+    "dsposer_refined",
     *ABLATIONS,
     "regression",
     "dense_hands",
@@ -156,6 +160,17 @@ class Models:
             )
         return self._ablation[row]
 
+    def refined(self) -> BodyWindowGenerator:
+        """The main generator with its body refiner (ModelError where it has none)."""
+        if "refined" not in self._ablation:
+            try:
+                self._ablation["refined"] = load_body_generator(
+                    self.generator_dir, self.threads, refine=True
+                )
+            except TypeError as err:  # a backend without the option (the regressor)
+                raise ModelError(f"{self.generator_dir}: no body refiner ({err})") from err
+        return self._ablation["refined"]
+
     def head_only_source(self) -> BodyWindowGenerator:
         return self.generator if hasattr(self.generator, "generate_head_only") else self.regressor
 
@@ -224,6 +239,8 @@ def row_metrics(
         return _batched(w, gen(models.ablation("dsposer_mean_total"), imputed))
     if row == "dsposer":
         return _batched(w, gen(models.generator, imputed))
+    if row == "dsposer_refined":
+        return _batched(w, gen(models.refined(), imputed))
     if row == "regression":
         return _batched(w, gen(models.regressor, imputed))
     if row in ABLATIONS:

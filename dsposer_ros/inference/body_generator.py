@@ -147,6 +147,7 @@ NODE_OPTIONS: Final = {
     "num_samples": "samples", "steps": "steps", "guidance": "guidance",
     "uncertainty": "uncertainty", "revise_frames": "revise_frames",
     "coupled_sampling": "coupled_sampling", "decode_expected": "decode_expected",
+    "refine": "refine",
 }  # fmt: skip
 
 

@@ -12,7 +12,9 @@ share one), decoded by the VQ-VAE's decoder graph (only the codes the newest fra
 only those are asked for) and assembled (inference.body_generator.assemble_bodies: mean
 rotations, FK, spread). With decode_expected the published body is instead the decoding of the
 expected code embeddings under the last step's distributions (the VQ-VAE's expected-code decoder,
-training.expected_decoder), and the draws give only the spread.
+training.expected_decoder), and the draws give only the spread. With refine, the body refiner
+(training/body_refiner.py, ONNX beside the denoiser) corrects that body from the mean-guidance
+conditions, and the draws move with it (the spread is unchanged).
 
 Continuity: the returned context holds every sample's codes. Given it back with shift = frames the
 window moved, the first T - shift frames keep those codes (fixed, clean) and only the new frames
@@ -96,6 +98,7 @@ class DiffusionBodyGenerator:
         revise_frames: int = 0,
         coupled_sampling: bool = False,
         decode_expected: bool = False,
+        refine: bool | None = None,
     ) -> None:
         path = Path(path)
         # The published body decodes the expected code embedding under the last step's
@@ -147,6 +150,16 @@ class DiffusionBodyGenerator:
         elif self.decode_expected:
             raise ModelError(f"{path}: decode_expected needs an expected-code decoder; make one "
                              "with python -m dsposer_ros.training.expected_decoder")  # fmt: skip
+        self.refiner = None
+        refiner = meta.get("refiner")
+        self.refine = bool(defaults.get("refine", False) if refine is None else refine)
+        if refiner:
+            file = _verified(path / refiner["file"], refiner.get("sha256"))
+            self.refiner = _session(file, threads, provider, None)
+        elif self.refine:
+            raise ModelError(f"{path}: refine needs a body refiner; train one with "
+                             "training.train_regressor --refine-data, export with "
+                             "training.export_refiner")  # fmt: skip
 
     def conditions(
         self,
@@ -228,7 +241,11 @@ class DiffusionBodyGenerator:
             groups, probs,
         )
         span = self.window
-        if newest is not None and self.decoder_reach is not None:
+        # never trained on head-only conditions: that row stays the generator's own
+        refine = self.refine and (guidance or self.guidance) != "head_only"
+        if refine and self.refiner is None:
+            raise ModelError("refine: this generator has no body refiner")
+        if newest is not None and self.decoder_reach is not None and not refine:
             # the newest frames need only their codes and decoder_reach before them
             span = min(self.window, max(1, int(newest)) + self.decoder_reach)
         body = self.decoder.run(None, {"codes": codes[:, -span:]})[0]
@@ -238,10 +255,27 @@ class DiffusionBodyGenerator:
             feed = {"code_probs": probs[-1][:, -span:].astype(np.float32)}
             expected = self.expected_decoder.run(None, feed)[0]  # type: ignore[union-attr]
             mean = expected.reshape(-1, b, span, expected.shape[-1]).mean(axis=0)
+        if refine:  # the whole window's body: the refiner looks at every frame
+            mean = body.mean(axis=0) if mean is None else mean
+            refined = self.refiner.run(None, {  # type: ignore[union-attr]
+                "cond": self._mean_conditions(head, imputed, cond, guidance or self.guidance, b),
+                "body": mean.astype(np.float32),
+            })[0]  # fmt: skip
+            body = body + (refined - mean)[None]
+            mean = refined
         offsets = self.offsets_m if offsets_m is None else np.asarray(offsets_m, np.float64)
         offsets = np.broadcast_to(offsets, (b, *self.offsets_m.shape))
         ctx = DiffusionContext(codes.reshape(self.samples, b, self.window))
         return assemble_bodies(body.astype(np.float64), offsets, head, ctx, newest, mean)
+
+    def _mean_conditions(
+        self, head: np.ndarray, imputed: ImputedHands, cond: np.ndarray, guidance: str, b: int
+    ) -> np.ndarray:
+        """The refiner's conditions (B, T, 62): mean guidance, as it was trained."""
+        if guidance == "mean":  # the samples' own
+            return cond[:b].astype(np.float32)
+        var = select_variance(imputed.aleatoric, imputed.epistemic, self.uncertainty)
+        return condition_features(head, imputed.mean, var, "mean", None).astype(np.float32)
 
     def generate_head_only(
         self,

@@ -124,6 +124,11 @@ class BodyGeneratorNode(AutostartLifecycleNode):
             "distributions instead of the mean of the samples' bodies (no sampling flicker); "
             "the samples still give position_std (README, live latency).",
         )  # fmt: skip
+        self.refine = declare(
+            self, "refine", False,
+            "Diffusion: correct the generated body with the body refiner from the head and the "
+            "imputed hands (its model card; needs body_refiner.onnx beside the denoiser).",
+        )  # fmt: skip
         self.blend_frames = declare(
             self, "blend_frames", 5,
             "Fade the disagreement of a new window with the body already published at its border "
@@ -181,6 +186,7 @@ class BodyGeneratorNode(AutostartLifecycleNode):
             "num_samples": self.num_samples, "steps": self.steps, "guidance": self.guidance,
             "uncertainty": self.uncertainty, "revise_frames": self.revise_frames,
             "coupled_sampling": self.coupled_sampling, "decode_expected": self.decode_expected,
+            "refine": self.refine,
         })  # fmt: skip
         if self.execution_provider.strip().lower() != "cpu":
             options["provider"] = self.execution_provider

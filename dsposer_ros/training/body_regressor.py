@@ -79,14 +79,15 @@ class Block(nn.Module):
 
 
 class BodyRegressor(nn.Module):
-    def __init__(self, cfg: RegressorConfig) -> None:
+    def __init__(self, cfg: RegressorConfig, extra_inputs: int = 0) -> None:
+        """extra_inputs: per-frame inputs beside the conditions (the refiner's body vector)."""
         super().__init__()
         self.cfg = cfg
         self.register_buffer("cond_mean", torch.zeros(cfg.cond_dim))
         self.register_buffer("cond_std", torch.ones(cfg.cond_dim))
         self.register_buffer("body_mean", torch.zeros(cfg.body_dim))
         self.register_buffer("body_std", torch.ones(cfg.body_dim))
-        self.embed = nn.Linear(cfg.cond_dim, cfg.width)
+        self.embed = nn.Linear(cfg.cond_dim + extra_inputs, cfg.width)
         self.position = nn.Parameter(torch.zeros(1, cfg.window, cfg.width))
         nn.init.normal_(self.position, std=0.02)
         self.blocks = nn.ModuleList([Block(cfg) for _ in range(cfg.layers)])

@@ -15,6 +15,15 @@ restart, on a new warm-up and cosine over this run's --max-minutes (as train_vqv
 
 Data-parallel under torchrun (training.distributed): every rank draws the same global batch and
 its conditions, and trains on its share; only rank 0 evaluates, logs and saves.
+
+With --refine-data (and --refine-val) the model is the body refiner (training/body_refiner.py)
+instead: it gets, beside the conditions, the diffusion generator's body for the window (from
+training/refiner_data.py: per window one of its settings at random) and learns the correction.
+
+    nice -n 10 python -m dsposer_ros.training.train_regressor \
+        --data out/refine/train.npz --val out/refine/val.npz --out out/refiner \
+        --refine-data out/refine/train_generated.npz \
+        --refine-val out/refine/val_generated.npz --head-only-share 0 --max-minutes 25
 """
 
 from __future__ import annotations
@@ -33,6 +42,7 @@ from dsposer_ros.inference.body_condition import (
     head_only_condition,
     select_variance,
 )
+from dsposer_ros.training.body_refiner import BodyRefiner
 from dsposer_ros.training.body_regressor import BodyRegressor, RegressorConfig
 from dsposer_ros.training.body_vqvae import LossWeights, forward_kinematics, reconstruction_losses
 from dsposer_ros.training.distributed import (
@@ -53,12 +63,41 @@ CKPT_NAME = "ckpt.pt"
 KEYS = ("head", "mean", "aleatoric", "epistemic", "body", "offsets")
 COND_STD_FLOOR = 0.05
 BODY_STD_FLOOR = 0.01  # as the VQ-VAE: some 6D dims are constant
-FIXED_ARGS = ("data", "guidance", "embedding_uncertainty", "head_only_share", "seed")
+FIXED_ARGS = ("data", "guidance", "embedding_uncertainty", "head_only_share", "seed",
+              "refine_data")  # fmt: skip
+GENERATED = "generated/"  # key prefix of the generator's bodies (refiner training)
 
 
-def load_windows(path: Path, limit: int | None = None) -> dict[str, np.ndarray]:
+def load_windows(
+    path: Path, limit: int | None = None, generated: Path | None = None
+) -> dict[str, np.ndarray]:
     with np.load(path, allow_pickle=False) as f:
-        return {k: f[k][:limit] for k in KEYS}
+        data = {k: f[k][:limit] for k in KEYS}
+    if generated is not None:
+        with np.load(generated, allow_pickle=False) as f:
+            for k in f.files:
+                data[GENERATED + k] = f[k][:limit]
+                if len(data[GENERATED + k]) != len(data["head"]):
+                    raise SystemExit(f"{generated}: {k} does not match the windows of {path}")
+    return data
+
+
+def settings_of(data: dict[str, np.ndarray]) -> list[str]:
+    return sorted(k[len(GENERATED):] for k in data if k.startswith(GENERATED))
+
+
+def generated_bodies(
+    data: dict[str, np.ndarray], idx: np.ndarray, rng: np.random.Generator | None,
+    setting: str | None = None,
+) -> np.ndarray:  # fmt: skip
+    """The generator's bodies (len(idx), T, 132) of windows idx: of `setting`, or per window one
+    of the file's settings at random."""
+    if setting is not None:
+        return data[GENERATED + setting][idx].astype(np.float32)
+    settings = settings_of(data)
+    pick = rng.integers(0, len(settings), size=len(idx))  # type: ignore[union-attr]
+    stacked = np.stack([data[GENERATED + s][idx] for s in settings])
+    return stacked[pick, np.arange(len(idx))].astype(np.float32)
 
 
 def window_conditions(
@@ -96,28 +135,43 @@ def fit_normalisation(
     cond = window_conditions(data, idx, args.guidance, args.head_only_share, rng)
     cond = cond.reshape(-1, cond.shape[-1]).astype(np.float64)
     body = data["body"][idx].reshape(-1, data["body"].shape[-1]).astype(np.float64)
-    return (
-        torch.tensor(cond.mean(0), dtype=torch.float32),
-        torch.tensor(np.maximum(cond.std(0), COND_STD_FLOOR), dtype=torch.float32),
-        torch.tensor(body.mean(0), dtype=torch.float32),
-        torch.tensor(np.maximum(body.std(0), BODY_STD_FLOOR), dtype=torch.float32),
-    )
+    if settings_of(data):  # the refiner: statistics of its input body and of the residual
+        body_in = generated_bodies(data, idx, rng).reshape(body.shape).astype(np.float64)
+        body, residual = body_in, body - body_in
+    stats = [cond.mean(0), np.maximum(cond.std(0), COND_STD_FLOOR), body.mean(0),
+             np.maximum(body.std(0), BODY_STD_FLOOR)]  # fmt: skip
+    if settings_of(data):
+        stats.append(np.maximum(residual.std(0), BODY_STD_FLOOR))
+    return tuple(torch.tensor(x, dtype=torch.float32) for x in stats)
+
+
+def predict(
+    model: torch.nn.Module, cond: torch.Tensor, generated: torch.Tensor | None
+) -> torch.Tensor:
+    return model(cond) if generated is None else model(cond, generated)
 
 
 @torch.no_grad()
-def val_mpjpe_cm(model: BodyRegressor, data: dict, cond: np.ndarray, batch: int = 512) -> float:
+def val_mpjpe_cm(
+    model: torch.nn.Module, data: dict, cond: np.ndarray, batch: int = 512,
+    generated: np.ndarray | None = None,
+) -> float:  # fmt: skip
     """MPJPE (cm) of the model on conditions cond (N, T, 62) of the windows in data (the head
-    joint on the headset; a yaw turn does not change distances, so this is the world figure)."""
-    model.eval()
+    joint on the headset; a yaw turn does not change distances, so this is the world figure).
+    generated: the generator's bodies (N, T, 132), for the refiner; model None scores those."""
+    if model is not None:
+        model.eval()
     err, n = 0.0, 0
     for i in range(0, len(cond), batch):
-        pred = model(torch.from_numpy(cond[i : i + batch]))
+        gen = None if generated is None else torch.from_numpy(generated[i : i + batch])
+        pred = gen if model is None else predict(model, torch.from_numpy(cond[i : i + batch]), gen)
         body = torch.from_numpy(data["body"][i : i + batch].astype(np.float32))
         off = torch.from_numpy(data["offsets"][i : i + batch])
         d = forward_kinematics(pred, off) - forward_kinematics(body, off)
         err += float(d.norm(dim=-1).mean(dim=(1, 2)).sum())
         n += len(pred)
-    model.train()
+    if model is not None:
+        model.train()
     return 100 * err / max(n, 1)
 
 
@@ -152,6 +206,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--val-uncertainty", default="total", choices=UNCERTAINTY_TYPES)
     p.add_argument("--head-only-share", type=float, default=0.05)
+    p.add_argument("--refine-data", type=Path, default=None,
+                   help="the generator's bodies for --data (training/refiner_data.py): train the "
+                   "refiner instead of the regressor")  # fmt: skip
+    p.add_argument("--refine-val", type=Path, default=None,
+                   help="the generator's bodies for --val (with --refine-data)")
     p.add_argument("--width", type=int, default=128)
     p.add_argument("--layers", type=int, default=3)
     p.add_argument("--heads", type=int, default=4)
@@ -212,7 +271,7 @@ def train(args: argparse.Namespace, ctx: DistContext | None = None) -> list[dict
     ckpt = torch.load(ckpt_path, weights_only=False) if ckpt_path.exists() else None
     if ckpt is not None:
         for k in FIXED_ARGS:
-            value = ckpt["train_args"][k]
+            value = ckpt["train_args"].get(k)  # refine_data: absent before the refiner
             setattr(args, k, tuple(value) if k == "guidance" else value)
         cfg = RegressorConfig(**ckpt["model_config"])
         weights = LossWeights(**ckpt["loss_weights"])
@@ -223,10 +282,13 @@ def train(args: argparse.Namespace, ctx: DistContext | None = None) -> list[dict
             raise SystemExit(f"--guidance: unknown mode {mode!r}; expected {GUIDANCE_MODES}")
     torch.manual_seed(args.seed)
     t0 = time.time()
-    data = load_windows(args.data, args.limit)
-    val = load_windows(args.val)
+    refine = args.refine_data is not None
+    if refine and args.refine_val is None:
+        raise SystemExit("--refine-data needs --refine-val (the generator's bodies for --val)")
+    data = load_windows(args.data, args.limit, args.refine_data)
+    val = load_windows(args.val, None, args.refine_val if refine else None)
     val_cond = val_conditions(val, args)
-    model = BodyRegressor(cfg)
+    model = BodyRefiner(cfg) if refine else BodyRegressor(cfg)
     if ckpt is None:
         model.set_normalisation(*fit_normalisation(data, args))
     if ctx.is_main:
@@ -235,6 +297,10 @@ def train(args: argparse.Namespace, ctx: DistContext | None = None) -> list[dict
             f"{time.time() - t0:.0f}s; model {model.num_params() / 1e6:.3f} M parameters; "
             f"guidance {','.join(args.guidance)}; world size {ctx.world_size}"
         )
+        for setting in settings_of(val):  # what the refiner starts from
+            gen = generated_bodies(val, np.arange(len(val["head"])), None, setting)
+            print(f"val, the generator's own ({setting}): "
+                  f"{val_mpjpe_cm(None, val, val_cond['mean'], generated=gen):.3f} cm")  # fmt: skip
     opt = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=args.weight_decay)
     batch_gen = torch.Generator().manual_seed(args.seed + 1)
     cond_rng = np.random.default_rng(args.seed + 2)
@@ -263,6 +329,7 @@ def train(args: argparse.Namespace, ctx: DistContext | None = None) -> list[dict
         torch.save(
             {
                 "model": model.state_dict(),
+                "model_kind": "refiner" if refine else "regressor",
                 "optimizer": opt.state_dict(),
                 "step": step,
                 "elapsed_s": elapsed_s + time.time() - t_start,
@@ -282,6 +349,11 @@ def train(args: argparse.Namespace, ctx: DistContext | None = None) -> list[dict
         tmp.replace(ckpt_path)
 
     def validation() -> dict:
+        if refine:  # the generator's bodies of each setting, refined with the mean conditions
+            every = np.arange(len(val["head"]))
+            return {f"val_{s}_cm": round(val_mpjpe_cm(
+                unwrap(net), val, val_cond["mean"], generated=generated_bodies(val, every, None, s)
+            ), 4) for s in settings_of(val)}  # fmt: skip
         return {f"val_{name}_cm": round(val_mpjpe_cm(unwrap(net), val, c), 4)
                 for name, c in val_cond.items()}  # fmt: skip
 
@@ -295,7 +367,9 @@ def train(args: argparse.Namespace, ctx: DistContext | None = None) -> list[dict
         mine = shard(torch.arange(args.batch), ctx).numpy()
         body = torch.from_numpy(data["body"][idx[mine]].astype(np.float32)).to(ctx.device)
         offsets = torch.from_numpy(data["offsets"][idx[mine]]).to(ctx.device)
-        pred = net(torch.from_numpy(cond[mine]).to(ctx.device))
+        gen = generated_bodies(data, idx, cond_rng) if refine else None
+        gen = None if gen is None else torch.from_numpy(gen[mine]).to(ctx.device)
+        pred = predict(net, torch.from_numpy(cond[mine]).to(ctx.device), gen)
         terms = reconstruction_losses(pred, body, offsets, weights)
         loss = terms["total"]
         elapsed = now()

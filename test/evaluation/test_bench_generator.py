@@ -48,3 +48,15 @@ def test_live_rows_compare_the_two_decodings(
     rows = last["live_table"]
     assert [(r["samples"], r["decode_expected"]) for r in rows] == [(2, True), (2, False)]
     assert rows[0]["mpjpe_cm"] != rows[1]["mpjpe_cm"]
+
+
+def test_live_rows_with_and_without_the_refiner(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    data = write_windows(tmp_path / "val.npz", 3, 0)
+    main(["--model", str(MODEL), "--data", str(data), "--threads", "1", "--runs", "2",
+          "--warmup", "1", "--steps", "--samples", "--guidance", "--live-samples", "2",
+          "--live-refine", "off", "on", "--out", str(tmp_path / "r.json")])  # fmt: skip
+    rows = json.loads(capsys.readouterr().out.strip().splitlines()[-1])["live_table"]
+    assert [(r["samples"], r["refine"]) for r in rows] == [(2, False), (2, True)]
+    assert rows[0]["mpjpe_cm"] != rows[1]["mpjpe_cm"]

@@ -12,7 +12,7 @@ import pytest
 
 from dsposer_ros import skeleton
 from dsposer_ros.data.body_repr import encode_body
-from dsposer_ros.evaluation.body_generation import main, selected_rows
+from dsposer_ros.evaluation.body_generation import main, merge_rows, selected_rows
 from dsposer_ros.evaluation.body_metrics import ROW_KEYS
 from dsposer_ros.evaluation.body_rows import (
     ABLATIONS,
@@ -105,6 +105,30 @@ def test_selected_rows() -> None:
         selected_rows(["dsposer_guess_total"])
 
 
+def test_only_the_rows_asked_for_and_merging_them_into_a_table() -> None:
+    assert selected_rows(["none"], ["dsposer_refined", "head_only"]) == ["head_only",
+                                                                         "dsposer_refined"]
+    with pytest.raises(ValueError, match="unknown rows"):
+        selected_rows(["none"], ["dsposer_better"])
+    rows = summarise_rows({"head_only": _per(3.0), "dense_hands": _per(1.0),
+                           "dsposer": _per(2.0)}, None)  # fmt: skip
+    table = {"split": "test", "seed": 0, "rows": rows,
+             "by_regime": {"camera": {"rows": dict(rows)}}, "by_subset": {}}  # fmt: skip
+    new_rows = summarise_rows({"dsposer_refined": _per(1.5)}, None)
+    new = {"split": "test", "seed": 0, "rows": new_rows, "seconds": 1.0,
+           "by_regime": {"camera": {"rows": new_rows}},
+           "by_subset": {"heldout": {"rows": new_rows}}}  # fmt: skip
+    merged = merge_rows(json.loads(json.dumps(table)), new)
+    assert list(merged["rows"]) == ["head_only", "dsposer", "dsposer_refined", "dense_hands"]
+    assert math.isclose(merged["rows"]["dsposer_refined"]["gap_recovered"], 0.75)
+    assert "dsposer" in merged["by_regime"]["camera"]["rows"]  # kept
+    assert "dsposer_refined" in merged["by_regime"]["camera"]["rows"]
+    assert merged["by_subset"]["heldout"]["rows"] == new_rows  # a cell the table lacked
+    assert merged["merged"][0]["rows"] == ["dsposer_refined"]
+    with pytest.raises(ValueError, match="seed"):
+        merge_rows(table, {**new, "seed": 1})
+
+
 def test_json_without_nan_and_markdown() -> None:
     assert finite_or_none({"a": [float("nan"), 1.0], "b": float("inf")}) == {"a": [None, 1.0],
                                                                              "b": None}  # fmt: skip
@@ -138,6 +162,8 @@ def test_quick_run_on_the_committed_models(tmp_path: Path) -> None:
     assert out.with_suffix(".md").exists()
     meta = json.loads((REGRESSOR / "body_generator.json").read_text())
     expected = [r for r in ROW_ORDER if r not in ABLATIONS or r == "dsposer_sample_total"]
+    expected.remove("dsposer_refined")  # a regressor has no refiner
+    assert "no body refiner" in res["skipped_rows"]["dsposer_refined"]
     if "embedding" in meta["guidance_modes_trained"]:
         expected.insert(expected.index("regression"), "dsposer_embedding_total")
     else:

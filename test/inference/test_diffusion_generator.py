@@ -242,3 +242,27 @@ def test_decode_expected_needs_an_expected_decoder(tmp_path: Path) -> None:
     (gen_dir / "body_generator.json").write_text(json.dumps(meta))
     with pytest.raises(ModelError, match="sha256"):
         load_body_generator(gen_dir, threads=1)
+
+
+def _bones(joints: np.ndarray) -> np.ndarray:
+    parents = np.array(skeleton.PARENTS[1:])
+    return np.linalg.norm(joints[..., 1:, :] - joints[..., parents, :], axis=-1)
+
+
+def test_the_committed_refiner_corrects_the_body_live_and_offline() -> None:
+    """refine: the body refiner's correction, the same on the newest frames as on the whole
+    window (live decodes only those), bone lengths the wearer's, the spread nearly the draws'."""
+    head, imputed = _inputs()
+    for options in ({}, {"guidance": "mean", "coupled_sampling": True, "decode_expected": True}):
+        plain = load_body_generator(MODEL, threads=1, **options)
+        refined = load_body_generator(MODEL, threads=1, refine=True, **options)
+        a = plain.generate(head, imputed, None, np.random.default_rng(0))
+        b = refined.generate(head, imputed, None, np.random.default_rng(0))
+        assert np.isfinite(b.joints_m).all()
+        moved = np.linalg.norm(b.joints_m - a.joints_m, axis=-1)
+        assert 1e-4 < moved.mean() < 0.1  # a correction, not another body
+        newest = refined.generate(head, imputed, None, np.random.default_rng(0), newest=2)
+        np.testing.assert_allclose(newest.joints_m, b.joints_m[:, -2:], atol=1e-6)
+        np.testing.assert_allclose(_bones(b.joints_m), _bones(a.joints_m), atol=1e-6)
+        # the draws move with the body: their spread about the same (FK is not linear)
+        assert abs(b.position_std_m.mean() / a.position_std_m.mean() - 1) < 0.1

@@ -52,18 +52,26 @@ def test_player_keeps_its_lead_and_plays_on_when_the_graph_dies(tmp_path, rclpy_
     probe.close()
 
 
+FRAMES_1X = 45  # 1.5 s at 1x: best effort, so no faster than a reader keeps up
+
+
+def _bag_and_a_first_reader(tmp_path, rclpy_context) -> tuple:
+    """A short bag, a probe reading /hmd/pose best effort (-> first) and a list for a second."""
+    bag = write_sample_bag(tmp_path / "bag", frames=FRAMES_1X)
+    probe = Probe(rclpy_context)
+    first: list[PoseStamped] = []
+    late: list[PoseStamped] = []
+    probe.node.create_subscription(PoseStamped, "/hmd/pose", first.append, BEST_EFFORT)
+    return bag, probe, first, late
+
+
 def test_a_subscriber_that_joins_a_moment_late_still_gets_the_first_messages(
     tmp_path, rclpy_context
 ) -> None:
     """The graph's processes are discovered one at a time: the player waits until no subscriber
     has joined for `wait_settle_s` before it plays, so a best-effort reader found second (it
     would drop anything sent before it matched) misses nothing."""
-    frames = 45  # 1.5 s at 1x: best effort, so no faster than a reader keeps up
-    bag = write_sample_bag(tmp_path / "bag", frames=frames)
-    probe = Probe(rclpy_context)
-    first: list[PoseStamped] = []
-    late: list[PoseStamped] = []
-    probe.node.create_subscription(PoseStamped, "/hmd/pose", first.append, BEST_EFFORT)
+    bag, probe, first, late = _bag_and_a_first_reader(tmp_path, rclpy_context)
     with ProcessGraph(tmp_path / "logs") as graph:
         player = graph.start("bag_player", {
             "bag": str(bag), "rate": 1.0, "topics": ["/hmd/pose"], "wait_for_subscribers_s": 20.0,
@@ -77,19 +85,14 @@ def test_a_subscriber_that_joins_a_moment_late_still_gets_the_first_messages(
         assert probe.spin_until(lambda: player.popen.poll() is not None, 30), player.log()
         probe.spin_for(0.3)
     probe.close()
-    assert len(first) == frames and len(late) == frames, (len(first), len(late))
+    assert len(first) == FRAMES_1X and len(late) == FRAMES_1X, (len(first), len(late))
 
 
 def test_the_player_waits_for_as_many_subscribers_as_asked(tmp_path, rclpy_context) -> None:
     """Two nodes on one best-effort topic, the second subscribing seconds after the first (a
     model loading on a busy machine): the settle time alone would start the bag without it;
     `wait_min_subscribers: 2` holds the bag until it is there, so it misses nothing."""
-    frames = 45
-    bag = write_sample_bag(tmp_path / "bag", frames=frames)
-    probe = Probe(rclpy_context)
-    first: list[PoseStamped] = []
-    late: list[PoseStamped] = []
-    probe.node.create_subscription(PoseStamped, "/hmd/pose", first.append, BEST_EFFORT)
+    bag, probe, first, late = _bag_and_a_first_reader(tmp_path, rclpy_context)
     with ProcessGraph(tmp_path / "logs") as graph:
         player = graph.start("bag_player", {
             "bag": str(bag), "rate": 1.0, "topics": ["/hmd/pose"], "wait_for_subscribers_s": 30.0,
@@ -102,5 +105,5 @@ def test_the_player_waits_for_as_many_subscribers_as_asked(tmp_path, rclpy_conte
         assert probe.spin_until(lambda: player.popen.poll() is not None, 30), player.log()
         probe.spin_for(0.3)
     probe.close()
-    assert len(first) == frames and len(late) == frames, (len(first), len(late))
+    assert len(first) == FRAMES_1X and len(late) == FRAMES_1X, (len(first), len(late))
     assert "starting with" not in player.log()

@@ -1,0 +1,151 @@
+"""The body refiner: it starts as the identity, trains and resumes through train_regressor
+--refine-data, exports beside a diffusion generator, and the generator's `refine` option applies
+it as torch does (whole windows and newest frames alike)."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from helpers.regressor_windows import write_windows
+
+from dsposer_ros.errors import ModelError
+from dsposer_ros.inference.body_condition import COND_DIM, condition_features
+from dsposer_ros.inference.body_generator import GENERATOR_JSON, load_body_generator
+from dsposer_ros.inference.imputer import ImputedHands
+from dsposer_ros.training import export_refiner
+from dsposer_ros.training.body_refiner import BodyRefiner
+from dsposer_ros.training.body_regressor import RegressorConfig
+from dsposer_ros.training.train_regressor import main
+
+MODELS = Path(__file__).resolve().parents[2] / "models"
+TINY = [
+    "--width", "16", "--layers", "1", "--heads", "2", "--ff", "16", "--batch", "4",
+    "--eval-every", "2", "--warmup", "2", "--threads", "1", "--no-progress",
+    "--head-only-share", "0",
+]  # fmt: skip
+
+
+def _windows_with_generated(path: Path, n: int, seed: int) -> tuple[Path, Path]:
+    """Windows and a stand-in for the generator's bodies of them: the true body plus noise, one
+    noise per setting."""
+    data = write_windows(path / f"w{seed}.npz", n, seed=seed)
+    rng = np.random.default_rng(seed)
+    body = data["body"].astype(np.float32)
+    gen = {s: (body + rng.normal(0, 0.05, body.shape)).astype(np.float16)
+           for s in ("offline", "live")}  # fmt: skip
+    np.savez(path / f"g{seed}.npz", **gen)
+    return path / f"w{seed}.npz", path / f"g{seed}.npz"
+
+
+@pytest.fixture()
+def files(tmp_path: Path) -> dict[str, Path]:
+    data, gen = _windows_with_generated(tmp_path, 8, 0)
+    val, val_gen = _windows_with_generated(tmp_path, 3, 1)
+    return {"data": data, "gen": gen, "val": val, "val_gen": val_gen}
+
+
+def _args(f: dict[str, Path], out: Path, steps: int, *extra: str) -> list[str]:
+    return ["--data", str(f["data"]), "--val", str(f["val"]), "--out", str(out),
+            "--refine-data", str(f["gen"]), "--refine-val", str(f["val_gen"]),
+            "--steps", str(steps), *TINY, *extra]  # fmt: skip
+
+
+def test_an_untrained_refiner_returns_the_generated_body() -> None:
+    model = BodyRefiner(RegressorConfig(width=16, layers=1, heads=2, ff=16)).eval()
+    cond, body = torch.randn(2, 40, COND_DIM), torch.randn(2, 40, 132)
+    with torch.no_grad():
+        assert torch.equal(model(cond, body), body)
+
+
+def test_refiner_training_learns_resumes_and_records_its_kind(files, tmp_path: Path) -> None:
+    # 3 steps: the schedules of a 3- and a 6-step run agree up to there (warm-up 2)
+    main(_args(files, tmp_path / "a", 3, "--lr", "3e-3"))
+    main(_args(files, tmp_path / "a", 6, "--lr", "3e-3"))
+    main(_args(files, tmp_path / "b", 6, "--lr", "3e-3"))
+    ckpt = torch.load(tmp_path / "a" / "ckpt.pt", weights_only=False)
+    assert ckpt["model_kind"] == "refiner" and ckpt["step"] == 6
+    assert float(ckpt["model"]["residual_std"].min()) > 0
+    log = [json.loads(x) for x in (tmp_path / "a" / "log.jsonl").read_text().splitlines()]
+    straight = [json.loads(x) for x in (tmp_path / "b" / "log.jsonl").read_text().splitlines()]
+    assert log[-1]["loss"] == straight[-1]["loss"]  # the resumed run is the straight one
+    assert {"val_offline_cm", "val_live_cm"} <= set(log[-1])
+    with pytest.raises(SystemExit, match="refine-val"):
+        main(["--data", str(files["data"]), "--val", str(files["val"]), "--out",
+              str(tmp_path / "c"), "--refine-data", str(files["gen"]), *TINY])  # fmt: skip
+
+
+@pytest.fixture()
+def generator_copy(tmp_path: Path) -> Path:
+    """The committed generator and its VQ-VAE, copied (the refiner is written beside it)."""
+    for name in ("body_generator", "body_vqvae"):
+        shutil.copytree(MODELS / name, tmp_path / "models" / name)
+    meta_path = tmp_path / "models" / "body_generator" / GENERATOR_JSON
+    meta = json.loads(meta_path.read_text())
+    meta.pop("refiner", None)
+    meta["defaults"].pop("refine", None)
+    (tmp_path / "models" / "body_generator" / export_refiner.ONNX_NAME).unlink(missing_ok=True)
+    meta_path.write_text(json.dumps(meta))
+    return tmp_path / "models" / "body_generator"
+
+
+def _export(files: dict[str, Path], ckpt: Path, generator: Path) -> None:
+    export_refiner.main(["--ckpt", str(ckpt), "--val", str(files["val"]), "--refine-val",
+                         str(files["val_gen"]), "--generator", str(generator)])  # fmt: skip
+
+
+def _inputs(files: dict[str, Path]) -> tuple[np.ndarray, ImputedHands, np.ndarray]:
+    d = np.load(files["val"])
+    hands = ImputedHands(d["mean"], d["aleatoric"], d["epistemic"],
+                         np.ones(d["mean"].shape[:-1], bool))  # fmt: skip
+    return d["head"].astype(np.float64), hands, d["offsets"].astype(np.float64)
+
+
+def test_the_generator_applies_the_refiner(files, generator_copy: Path, tmp_path) -> None:
+    with pytest.raises(ModelError, match="refiner"):
+        load_body_generator(generator_copy, threads=1, refine=True)
+    head, hands, offsets = _inputs(files)
+    plain = load_body_generator(generator_copy, threads=1, guidance="mean")
+    want = plain.generate(head, hands, offsets, np.random.default_rng(0))
+
+    # an untrained refiner (lr 0: the identity) changes nothing
+    main(_args(files, tmp_path / "zero", 1, "--lr", "0"))
+    _export(files, tmp_path / "zero" / "ckpt.pt", generator_copy)
+    meta = json.loads((generator_copy / GENERATOR_JSON).read_text())
+    assert meta["refiner"]["parity"]["max_abs_body"] < 1e-4
+    same = load_body_generator(generator_copy, threads=1, guidance="mean", refine=True)
+    got = same.generate(head, hands, offsets, np.random.default_rng(0))
+    assert np.abs(got.joints_m - want.joints_m).max() < 1e-5
+    assert np.allclose(got.position_std_m, want.position_std_m, atol=1e-6)
+
+    # a trained one: the generator's body through the torch model, the draws moved with it
+    main(_args(files, tmp_path / "run", 6, "--lr", "3e-3"))
+    _export(files, tmp_path / "run" / "ckpt.pt", generator_copy)
+    gen = load_body_generator(generator_copy, threads=1, guidance="mean", refine=True)
+    got = gen.generate(head, hands, offsets, np.random.default_rng(0))
+    model, _ = export_refiner.load_refiner(tmp_path / "run" / "ckpt.pt")
+    cond = condition_features(head, hands.mean, hands.aleatoric, "mean")
+    with torch.no_grad():
+        refined = model(torch.from_numpy(cond), torch.from_numpy(want.body)).numpy()
+    assert np.abs(got.body - refined).max() < 1e-4
+    assert np.abs(got.body - want.body).max() > 1e-3  # it did change the body
+    # the spread moves only a little (FK is not linear in the 6D residual the draws get)
+    assert np.allclose(got.position_std_m, want.position_std_m, rtol=0.05, atol=1e-3)
+    newest = gen.generate(head, hands, offsets, np.random.default_rng(0), newest=2)
+    assert np.abs(newest.joints_m - got.joints_m[:, -2:]).max() < 1e-6
+    # head-only conditions were never refined in training: that row is the generator's own
+    alone = gen.generate_head_only(head, offsets)
+    assert np.abs(alone.joints_m - plain.generate_head_only(head, offsets).joints_m).max() < 1e-9
+    # with sample guidance the refiner still gets the mean conditions
+    sampled = load_body_generator(generator_copy, threads=1, refine=True)
+    sampled_out = sampled.generate(head, hands, offsets, np.random.default_rng(0))
+    assert sampled_out.body.shape == (3, 40, 132)
+
+    with (generator_copy / export_refiner.ONNX_NAME).open("ab") as f:
+        f.write(b"\0")
+    with pytest.raises(ModelError, match="sha256"):
+        load_body_generator(generator_copy, threads=1)
