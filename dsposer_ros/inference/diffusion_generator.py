@@ -240,29 +240,31 @@ class DiffusionBodyGenerator:
             denoise, self.schedule, (n, self.window), self.steps, rng, fixed, keep, quantiles,
             groups, probs,
         )
-        span = self.window
         # never trained on head-only conditions: that row stays the generator's own
         refine = self.refine and (guidance or self.guidance) != "head_only"
         if refine and self.refiner is None:
             raise ModelError("refine: this generator has no body refiner")
-        if newest is not None and self.decoder_reach is not None and not refine:
-            # the newest frames need only their codes and decoder_reach before them
+        span = self.window  # frames of the draws decoded
+        if newest is not None and self.decoder_reach is not None and (probs or not refine):
+            # the newest frames need only their codes and decoder_reach before them (refined
+            # from the mean of the draws, those need every frame: the refiner sees the window)
             span = min(self.window, max(1, int(newest)) + self.decoder_reach)
         body = self.decoder.run(None, {"codes": codes[:, -span:]})[0]
         body = body.reshape(self.samples, b, span, -1)
         mean = None
         if probs:  # one row per window when the samples shared the denoiser run, else S x B
-            feed = {"code_probs": probs[-1][:, -span:].astype(np.float32)}
+            frames = self.window if refine else span
+            feed = {"code_probs": probs[-1][:, -frames:].astype(np.float32)}
             expected = self.expected_decoder.run(None, feed)[0]  # type: ignore[union-attr]
-            mean = expected.reshape(-1, b, span, expected.shape[-1]).mean(axis=0)
+            mean = expected.reshape(-1, b, frames, expected.shape[-1]).mean(axis=0)
         if refine:  # the whole window's body: the refiner looks at every frame
             mean = body.mean(axis=0) if mean is None else mean
             refined = self.refiner.run(None, {  # type: ignore[union-attr]
                 "cond": self._mean_conditions(head, imputed, cond, guidance or self.guidance, b),
                 "body": mean.astype(np.float32),
             })[0]  # fmt: skip
-            body = body + (refined - mean)[None]
-            mean = refined
+            body = body + (refined - mean)[None, :, -span:]
+            mean = refined[:, -span:]
         offsets = self.offsets_m if offsets_m is None else np.asarray(offsets_m, np.float64)
         offsets = np.broadcast_to(offsets, (b, *self.offsets_m.shape))
         ctx = DiffusionContext(codes.reshape(self.samples, b, self.window))
