@@ -158,11 +158,18 @@ def generator_options(params: dict[str, Any]) -> dict[str, Any]:
 
 
 def load_with_options(path: Path, threads: int, options: dict[str, Any]) -> tuple[Any, list[str]]:
-    """load_body_generator with the options its backend takes; -> (generator, options ignored)."""
+    """load_body_generator with the options its backend takes; -> (generator, options ignored).
+    `refine` is ignored too where the model has no body refiner."""
     options, ignored = dict(options), []
     while True:
         try:
             return load_body_generator(path, threads=threads, **options), ignored
+        except ModelError as err:
+            # a diffusion model exported without a refiner still serves, unrefined
+            if not options.get("refine") or "body refiner" not in str(err):
+                raise
+            ignored.append("refine")
+            options.pop("refine")
         except TypeError as err:
             match = re.search(r"unexpected keyword argument '(\w+)'", str(err))
             if match is None or match.group(1) not in options:

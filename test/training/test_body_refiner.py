@@ -149,3 +149,10 @@ def test_the_generator_applies_the_refiner(files, generator_copy: Path, tmp_path
         f.write(b"\0")
     with pytest.raises(ModelError, match="sha256"):
         load_body_generator(generator_copy, threads=1)
+
+
+def test_a_node_asking_for_refine_serves_a_model_without_a_refiner(generator_copy) -> None:
+    from dsposer_ros.inference.body_generator import load_with_options
+
+    gen, ignored = load_with_options(generator_copy, 1, {"refine": True, "samples": 2})
+    assert ignored == ["refine"] and gen.refiner is None and gen.samples == 2
