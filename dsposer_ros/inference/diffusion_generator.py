@@ -14,7 +14,8 @@ rotations, FK, spread). With decode_expected the published body is instead the d
 expected code embeddings under the last step's distributions (the VQ-VAE's expected-code decoder,
 training.expected_decoder), and the draws give only the spread. With refine, the body refiner
 (training/body_refiner.py, ONNX beside the denoiser) corrects that body from the mean-guidance
-conditions, and the draws move with it (the spread is unchanged).
+conditions, and the draws move with it (the spread is unchanged); head-only conditions and
+position-only hands, which it was not trained on, are left as generated.
 
 Continuity: the returned context holds every sample's codes. Given it back with shift = frames the
 window moved, the first T - shift frames keep those codes (fixed, clean) and only the new frames
@@ -153,6 +154,7 @@ class DiffusionBodyGenerator:
         self.refiner = None
         refiner = meta.get("refiner")
         self.refine = bool(defaults.get("refine", False) if refine is None else refine)
+        self.refiner_hand_dimensions = int((refiner or {}).get("hand_dimensions", 9))
         if refiner:
             file = _verified(path / refiner["file"], refiner.get("sha256"))
             self.refiner = _session(file, threads, provider, None)
@@ -240,8 +242,10 @@ class DiffusionBodyGenerator:
             denoise, self.schedule, (n, self.window), self.steps, rng, fixed, keep, quantiles,
             groups, probs,
         )
-        # never trained on head-only conditions: that row stays the generator's own
-        refine = self.refine and (guidance or self.guidance) != "head_only"
+        # never trained on head-only conditions nor on position-only hands (video, Ego-Exo4D:
+        # 0.4 cm worse on the converted walk bag): those stay the generator's own
+        refine = (self.refine and (guidance or self.guidance) != "head_only"
+                  and imputed.mean.shape[-1] == self.refiner_hand_dimensions)  # fmt: skip
         if refine and self.refiner is None:
             raise ModelError("refine: this generator has no body refiner")
         span = self.window  # frames of the draws decoded

@@ -89,6 +89,7 @@ def main(argv: list[str] | None = None) -> int:
         "inputs": {"cond": ["batch", model.cfg.window, COND_DIM],
                    "body": ["batch", model.cfg.window, BODY_DIM]},
         "condition_guidance": "mean",
+        "hand_dimensions": int(np.load(args.val)["mean"].shape[-1]),  # what it was trained on
         "model_config": model.cfg.to_dict(),
         "parameters": model.num_params(),
         "loss_weights": ckpt["loss_weights"],

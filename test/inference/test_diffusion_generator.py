@@ -266,3 +266,15 @@ def test_the_committed_refiner_corrects_the_body_live_and_offline() -> None:
         np.testing.assert_allclose(_bones(b.joints_m), _bones(a.joints_m), atol=1e-6)
         # the draws move with the body: their spread about the same (FK is not linear)
         assert abs(b.position_std_m.mean() / a.position_std_m.mean() - 1) < 0.1
+
+
+def test_position_only_hands_are_not_refined() -> None:
+    """The refiner was trained on 9-D hands: position-only ones (video, Ego-Exo4D) get the
+    generator's own body."""
+    head, imputed = _inputs(hand_dim=3)
+    plain = load_body_generator(MODEL, threads=1).generate(head, imputed, None,
+                                                           np.random.default_rng(0))  # fmt: skip
+    asked = load_body_generator(MODEL, threads=1, refine=True)
+    assert asked.refiner_hand_dimensions == 9
+    got = asked.generate(head, imputed, None, np.random.default_rng(0))
+    np.testing.assert_array_equal(got.joints_m, plain.joints_m)
