@@ -37,26 +37,19 @@ def test_bench_prints_and_writes_one_json_line(
     assert all(r["live_latency"]["p50_ms"] > 0 and r["mpjpe_cm"] > 0 for r in last["live_table"])
 
 
-def test_live_rows_compare_the_two_decodings(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
-) -> None:
+@pytest.mark.parametrize(("flag", "values", "key", "expected"), [
+    ("--live-decode", ["expected", "draws"], "decode_expected", [True, False]),
+    ("--live-refine", ["off", "on"], "refine", [False, True]),
+])  # fmt: skip
+def test_live_rows_compare_settings_interleaved(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], flag: str, values: list[str], key: str,
+    expected: list[bool],
+) -> None:  # fmt: skip
+    """The two decodings, or with and without the body refiner: one row each, other bodies."""
     data = write_windows(tmp_path / "val.npz", 3, 0)
     main(["--model", str(MODEL), "--data", str(data), "--threads", "1", "--runs", "2",
           "--warmup", "1", "--steps", "--samples", "--guidance", "--live-samples", "2",
-          "--live-decode", "expected", "draws", "--out", str(tmp_path / "b.json")])  # fmt: skip
-    last = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    rows = last["live_table"]
-    assert [(r["samples"], r["decode_expected"]) for r in rows] == [(2, True), (2, False)]
-    assert rows[0]["mpjpe_cm"] != rows[1]["mpjpe_cm"]
-
-
-def test_live_rows_with_and_without_the_refiner(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
-) -> None:
-    data = write_windows(tmp_path / "val.npz", 3, 0)
-    main(["--model", str(MODEL), "--data", str(data), "--threads", "1", "--runs", "2",
-          "--warmup", "1", "--steps", "--samples", "--guidance", "--live-samples", "2",
-          "--live-refine", "off", "on", "--out", str(tmp_path / "r.json")])  # fmt: skip
+          flag, *values, "--out", str(tmp_path / "b.json")])  # fmt: skip
     rows = json.loads(capsys.readouterr().out.strip().splitlines()[-1])["live_table"]
-    assert [(r["samples"], r["refine"]) for r in rows] == [(2, False), (2, True)]
+    assert [(r["samples"], r[key]) for r in rows] == [(2, e) for e in expected]
     assert rows[0]["mpjpe_cm"] != rows[1]["mpjpe_cm"]
