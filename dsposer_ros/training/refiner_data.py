@@ -7,8 +7,9 @@ generator windows (training/generator_data.py), under the settings it runs with.
 Per window the generator's published body vector (N, T, 132, float16) under two settings, each
 its own key: ``offline`` (the model's defaults: the evaluation's `dsposer` row) and ``live``
 (config/live.yaml's generation: mean guidance, coupled draws, expected-code decoding, every window
-afresh). The refiner (training/body_refiner.py) is trained on both, so it corrects either.
-Windows are generated in batches with one seeded rng per setting: the file is reproducible.
+afresh), both without the refiner. The refiner (training/body_refiner.py) is trained on both,
+so it corrects either. Windows are generated in batches with one seeded rng per setting: the
+file is reproducible.
 """
 
 from __future__ import annotations
@@ -27,13 +28,14 @@ SETTINGS = ("offline", "live")
 
 
 def setting_options(setting: str) -> dict:
-    """Generator options of a setting (live: from config/live.yaml, as the live evaluation)."""
+    """Generator options of a setting (live: from config/live.yaml, as the live evaluation),
+    unrefined whatever the config says: the refiner learns from the generator's own bodies."""
     if setting == "offline":
-        return {}
+        return {"refine": False}
     from dsposer_ros.evaluation.body_live import live_generation
 
     _, options = live_generation()
-    return options
+    return {**options, "refine": False}
 
 
 def generated_bodies(

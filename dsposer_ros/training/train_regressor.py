@@ -23,7 +23,8 @@ training/refiner_data.py: per window one of its settings at random) and learns t
     nice -n 10 python -m dsposer_ros.training.train_regressor \
         --data out/refine/train.npz --val out/refine/val.npz --out out/refiner \
         --refine-data out/refine/train_generated.npz \
-        --refine-val out/refine/val_generated.npz --head-only-share 0 --max-minutes 25
+        --refine-val out/refine/val_generated.npz --head-only-share 0 --batch 64 \
+        --eval-every 500 --max-minutes 35
 """
 
 from __future__ import annotations
@@ -153,7 +154,7 @@ def predict(
 
 @torch.no_grad()
 def val_mpjpe_cm(
-    model: torch.nn.Module, data: dict, cond: np.ndarray, batch: int = 512,
+    model: torch.nn.Module | None, data: dict, cond: np.ndarray, batch: int = 512,
     generated: np.ndarray | None = None,
 ) -> float:  # fmt: skip
     """MPJPE (cm) of the model on conditions cond (N, T, 62) of the windows in data (the head

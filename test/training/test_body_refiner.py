@@ -156,3 +156,11 @@ def test_a_node_asking_for_refine_serves_a_model_without_a_refiner(generator_cop
 
     gen, ignored = load_with_options(generator_copy, 1, {"refine": True, "samples": 2})
     assert ignored == ["refine"] and gen.refiner is None and gen.samples == 2
+
+
+def test_the_refiner_data_are_the_unrefined_generators_bodies() -> None:
+    from dsposer_ros.training.refiner_data import setting_options
+
+    live = setting_options("live")  # config/live.yaml refines; the data must not
+    assert live["refine"] is False and live["decode_expected"] is True
+    assert setting_options("offline") == {"refine": False}
