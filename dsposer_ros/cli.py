@@ -85,7 +85,7 @@ def _cmd_up(args: argparse.Namespace) -> int:
         record=str(args.record or ""), params_file=str(args.params_file or ""),
         namespace=args.namespace, remaps=tuple(parse_remap(r) for r in args.remap),
         overrides=overrides, headset=args.headset or "", foxglove=args.foxglove,
-        only=tuple(args.nodes),
+        only=tuple(args.nodes), respawn=args.respawn, respawn_delay_s=args.respawn_delay,
     )  # fmt: skip
     return run(plan(options), args.log_dir, one_process=args.one_process)
 
@@ -199,6 +199,11 @@ def build_parser() -> argparse.ArgumentParser:
                     "share, e.g. hand_detection imputation / body_generator)")  # fmt: skip
     up.add_argument("--one-process", action="store_true",
                     help="every node in this process (multi-threaded executor)")  # fmt: skip
+    up.add_argument("--respawn", action="store_true",
+                    help="start a processing node again when it dies (not the player or the "
+                    "recorder); one that keeps dying right after its start stops the graph")
+    up.add_argument("--respawn-delay", type=float, default=0.5, metavar="S",
+                    help="seconds before a dead node is started again (default 0.5)")
     up.add_argument("--record", type=Path, default=None, help="record the chain into this bag")
     up.add_argument("--log-dir", type=Path, default=Path("out/up/logs"), help="node logs")
     up.add_argument("--foxglove", action="store_true",

@@ -80,6 +80,10 @@ class GraphOptions:
     only: tuple[str, ...] = ()
     # node name -> more parameters (e.g. video mode's camera parameters read from the bag)
     overrides: dict[str, dict[str, Any]] = field(default_factory=dict)
+    # Start a node again when it dies (the processing nodes; not the player, whose bag would
+    # start over, nor the recorder, whose bag it would overwrite), after this many seconds.
+    respawn: bool = False
+    respawn_delay_s: float = 0.5
 
     @property
     def sim_time(self) -> bool:
@@ -148,11 +152,13 @@ class NodeEntry:
     params: Callable[[GraphOptions], dict[str, Any]] = lambda o: {}
     # Stopping order: lower first. Upstream first, so each node drains what it was sent.
     stop_order: int = 50
+    respawnable: bool = True  # with GraphOptions.respawn
 
 
 NODES = [
     NodeEntry("bag_player", "bag_player", "dsposer_ros.nodes.bag_player:BagPlayer",
-              selected=lambda o: bool(o.bag), params=_player_params, stop_order=0),
+              selected=lambda o: bool(o.bag), params=_player_params, stop_order=0,
+              respawnable=False),
     NodeEntry("headset_input", "headset_input",
               "dsposer_ros.nodes.headset_input:HeadsetInputNode",
               selected=lambda o: bool(o.headset), params=_headset_params, stop_order=5),
@@ -164,7 +170,8 @@ NODES = [
     NodeEntry("body_generator", "body_generator",
               "dsposer_ros.nodes.body_generator:BodyGeneratorNode", stop_order=30),
     NodeEntry("bag_recorder", "bag_recorder", "dsposer_ros.nodes.bag_recorder:BagRecorder",
-              selected=lambda o: bool(o.record), params=_recorder_params, stop_order=90),
+              selected=lambda o: bool(o.record), params=_recorder_params, stop_order=90,
+              respawnable=False),
     NodeEntry("foxglove_bridge", "foxglove_bridge",
               "dsposer_ros.nodes.foxglove_bridge:FoxgloveBridge",
               selected=lambda o: o.foxglove, stop_order=95),
@@ -183,6 +190,7 @@ class PlannedNode:
     stop_order: int
     remaps: list[tuple[str, str]] = field(default_factory=list)
     namespace: str = ""
+    respawn_delay_s: float | None = None  # None: not started again when it dies
 
     @property
     def fully_qualified_name(self) -> str:
@@ -231,9 +239,11 @@ def plan(options: GraphOptions, config_dir: Path | None = None) -> list[PlannedN
             params["use_sim_time"] = True
         if entry.name == "bag_player":
             params.pop("use_sim_time", None)  # the player makes the clock
+        respawn = options.respawn and entry.respawnable
         planned.append(
             PlannedNode(entry.name, entry.executable, entry.node_class, files, params,
-                        entry.stop_order, list(options.remaps), options.namespace)
+                        entry.stop_order, list(options.remaps), options.namespace,
+                        options.respawn_delay_s if respawn else None)
         )  # fmt: skip
     return sorted(planned, key=lambda n: n.executable == "bag_player")
 
@@ -258,6 +268,8 @@ def options_from_launch(arguments: dict[str, str]) -> GraphOptions:
         remaps=remaps, headset=arguments.get("headset", ""),
         foxglove=arguments.get("foxglove", "").strip().lower() in ("true", "1"),
         only=tuple(arguments.get("nodes", "").replace(",", " ").split()),
+        respawn=arguments.get("respawn", "").strip().lower() in ("true", "1", "yes"),
+        respawn_delay_s=float(arguments.get("respawn_delay", "") or 0.5),
     )  # fmt: skip
 
 
@@ -278,6 +290,9 @@ LAUNCH_ARGUMENTS = {
     "headset": ("", "a headset driver's convention (rep103, openxr, steamvr, unity): start "
                     "headset_input to convert its poses (config/headset_input.yaml); empty: none"),
     "foxglove": ("false", "true: serve the topics to Foxglove on ws://127.0.0.1:8765"),
+    "respawn": ("false", "true: start a processing node again when it dies (not the player or "
+                         "the recorder)"),
+    "respawn_delay": ("0.5", "seconds before a dead node is started again (with respawn)"),
     "nodes": ("", "start only these nodes (comma-separated names, e.g. hand_detection,imputation "
                   "on the headset's host); empty: all"),
 }  # fmt: skip

@@ -6,17 +6,21 @@ config file and the run's parameter file, its output on our stdout prefixed `[no
 processes: lower median latency, but one interpreter lock, so longer tails on few cores; figures
 in the README). Ctrl-C / SIGTERM stops the nodes upstream
 first, each handling what it was sent before it exits. A node that exits with an error stops the
-graph; the exit code is then 1. The bag player finishing its bag is not an error: the rest of the
-graph runs on until stopped.
+graph (the exit code is then 1) or, with `respawn`, is started again (not the player or the
+recorder; a node that keeps dying right after its start still stops the graph). The bag player
+finishing its bag is not an error: the rest of the graph runs on until stopped.
 """
 
 from __future__ import annotations
 
 import signal
 import time
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from types import FrameType
 
+from dsposer_ros.errors import DsposerError
 from dsposer_ros.graph import PlannedNode
 from dsposer_ros.launching import NodeProcess, ProcessGraph, node_command
 
@@ -35,41 +39,90 @@ def say(text: str) -> None:
     print(f"[up] {text}", flush=True)
 
 
-def run_processes(nodes: list[PlannedNode], log_dir: Path) -> int:
+# A node that dies this soon after its start, this many times in a row, is in a crash loop (a
+# bad parameter, a missing library): starting it again would only repeat the error.
+CRASH_LOOP_S = 10.0
+CRASH_LOOP_STARTS = 3
+
+
+@dataclass
+class _Supervised:
+    node: PlannedNode
+    proc: NodeProcess
+    started: float
+    quick_exits: int = 0  # consecutive exits within CRASH_LOOP_S of the start
+    restarts: int = 0
+    due: float | None = None  # when to start it again (respawn)
+
+
+def run_processes(
+    nodes: list[PlannedNode], log_dir: Path,
+    command: Callable[[PlannedNode], list[str]] = node_command,
+) -> int:  # fmt: skip
+    """Each node its own process until Ctrl-C / SIGTERM, the graph's end or a node's failure.
+    A node with respawn_delay_s set is started again when it dies with an error, unless it is
+    in a crash loop; any other non-zero exit stops the graph."""
     stop = _Stop()
     failed = False
     graph = ProcessGraph(log_dir)
-    procs: dict[str, tuple[PlannedNode, NodeProcess]] = {}
+    nodes_by_name: dict[str, _Supervised] = {}
     try:
         for node in nodes:
-            procs[node.name] = (node, graph.start_command(node.name, node_command(node)))
-        say(f"started {', '.join(procs)} (logs in {log_dir}); Ctrl-C stops")
-        running = dict(procs)
+            proc = graph.start_command(node.name, command(node))
+            nodes_by_name[node.name] = _Supervised(node, proc, time.monotonic())
+        respawned = [n.name for n in nodes if n.respawn_delay_s is not None]
+        say(f"started {', '.join(nodes_by_name)} (logs in {log_dir}); Ctrl-C stops"
+            + (f"; {', '.join(respawned)} start again if they die" if respawned else ""))
+        running = set(nodes_by_name)
         while running and not stop.requested and not failed:
-            time.sleep(0.1)
-            for name, (_, proc) in list(running.items()):
-                code = proc.popen.poll()
+            time.sleep(0.05)
+            now = time.monotonic()
+            for name in sorted(running):
+                s = nodes_by_name[name]
+                if s.due is not None:
+                    if now >= s.due:
+                        s.proc = graph.start_command(name, command(s.node))
+                        s.started, s.due, s.restarts = now, None, s.restarts + 1
+                        say(f"{name} started again (pid {s.proc.pid}, restart {s.restarts})")
+                    continue
+                code = s.proc.popen.poll()
                 if code is None:
                     continue
-                del running[name]
-                if code != 0:
+                if code == 0:
+                    say(f"{name} finished")
+                    running.discard(name)
+                    continue
+                lived = now - s.started
+                s.quick_exits = s.quick_exits + 1 if lived < CRASH_LOOP_S else 0
+                if s.node.respawn_delay_s is None:
                     say(f"{name} exited with code {code}: stopping the graph")
                     failed = True
+                elif s.quick_exits >= CRASH_LOOP_STARTS:
+                    say(f"{name} exited with code {code}, {s.quick_exits} times within "
+                        f"{CRASH_LOOP_S:g} s of its start: not starting it again; stopping the "
+                        "graph (its log says why)")  # fmt: skip
+                    failed = True
                 else:
-                    say(f"{name} finished")
+                    say(f"{name} exited with code {code} after {lived:.1f} s: starting it "
+                        f"again in {s.node.respawn_delay_s:g} s")  # fmt: skip
+                    s.due = now + s.node.respawn_delay_s
     finally:
         if stop.requested:
             say("stopping (upstream first; each node handles what it was sent)")
         codes = {}
-        for node, proc in sorted(procs.values(), key=lambda np: np[0].stop_order):
-            codes[node.name] = graph.stop(proc, timeout_s=30.0)
-    bad = {name: code for name, code in codes.items() if code != 0}
+        for s in sorted(nodes_by_name.values(), key=lambda s: s.node.stop_order):
+            codes[s.node.name] = graph.stop(s.proc, timeout_s=30.0)
+    # a node that died and was waiting to start again is not an error of the stop
+    bad = {name: code for name, code in codes.items()
+           if code != 0 and nodes_by_name[name].due is None}  # fmt: skip
     if bad:
         say(f"exit codes: {bad}")
     return 1 if failed or bad else 0
 
 
 def run(nodes: list[PlannedNode], log_dir: Path, one_process: bool = False) -> int:
+    if one_process and any(n.respawn_delay_s is not None for n in nodes):
+        raise DsposerError("respawn needs each node in its own process (not --one-process)")
     if one_process:
         from dsposer_ros.ros.one_process import run_nodes
 

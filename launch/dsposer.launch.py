@@ -6,6 +6,7 @@
     ... params_file:=my.yaml namespace:=user1 remaps:="/hmd/pose:=/quest/pose" record:=out/bag
     ros2 launch dsposer_ros dsposer.launch.py security:=true       # SROS2: one enclave per node
     ros2 launch dsposer_ros dsposer.launch.py foxglove:=true      # + Foxglove on 127.0.0.1:8765
+    ros2 launch dsposer_ros dsposer.launch.py respawn:=true       # a node that dies starts again
 
 Every node gets config/<node>.yaml, then `params_file`, then the run's parameters. The nodes come
 from `launch_nodes`, which needs no `launch` (the tests call it where launch is not installed).
@@ -36,6 +37,8 @@ def launch_nodes(arguments: dict[str, str]) -> list[dict[str, Any]]:
             "parameters": [*(str(p) for p in node.params_files), node.params],
             "remappings": list(node.remaps),
             "output": "screen",
+            **({"respawn": True, "respawn_delay": node.respawn_delay_s}
+               if node.respawn_delay_s is not None else {}),
             **({"ros_arguments": ["--enclave", enclave(node.name)]} if secure else {}),
         }
         for node in plan(options_from_launch(arguments))

@@ -146,6 +146,22 @@ def test_security_gives_every_node_its_own_enclave() -> None:
     assert len({e[1] for e in enclaves}) == len(secure)  # one per node
 
 
+def test_respawn_restarts_the_processing_nodes_not_the_player_or_the_recorder() -> None:
+    assert all(n.respawn_delay_s is None for n in plan(GraphOptions(bag="b", record="r")))
+    nodes = {n.name: n for n in plan(GraphOptions(bag="b", record="r", respawn=True,
+                                                  respawn_delay_s=0.25))}  # fmt: skip
+    assert nodes.pop("bag_player").respawn_delay_s is None  # its bag would start over
+    assert nodes.pop("bag_recorder").respawn_delay_s is None  # it would overwrite its bag
+    assert {n.respawn_delay_s for n in nodes.values()} == {0.25}
+    launch = load_launch_file()
+    assert all("respawn" not in n for n in launch.launch_nodes({"bag": "b"}))
+    launched = {n["name"]: n for n in launch.launch_nodes(
+        {"bag": "b", "record": "r", "respawn": "true", "respawn_delay": "2"})}  # fmt: skip
+    assert "respawn" not in launched.pop("bag_player")
+    assert "respawn" not in launched.pop("bag_recorder")
+    assert {(n["respawn"], n["respawn_delay"]) for n in launched.values()} == {(True, 2.0)}
+
+
 def test_foxglove_adds_the_bridge_on_loopback() -> None:
     assert "foxglove_bridge" not in {n.name for n in plan(GraphOptions(bag="b"))}
     nodes = {n.name: n for n in plan(GraphOptions(bag="b", foxglove=True))}

@@ -86,3 +86,75 @@ def test_up_exits_non_zero_when_a_node_fails(tmp_path: Path) -> None:
     result = subprocess.run(cmd, capture_output=True, text=True, timeout=60, env=os.environ)
     assert result.returncode == 1, result.stdout + result.stderr
     assert "[up] bag_player exited with code 1" in result.stdout
+
+
+def node_pid(up: subprocess.Popen[str], name: str) -> int | None:
+    for pid in children_of(up.pid):
+        try:
+            argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if alive(pid) and any(Path(a.decode()).name == name for a in argv[:2]):
+            return pid
+    return None
+
+
+def test_up_respawn_brings_a_killed_node_back_into_the_chain(
+    tmp_path: Path, rclpy_context: object
+) -> None:
+    probe = Probe(rclpy_context)
+    imputed = probe.collect(ImputedHandTrajectory, "/hands/imputed")
+    up, lines = start_up(tmp_path, "--respawn", "--respawn-delay", "0.2")
+    try:
+        assert probe.spin_until(lambda: len(imputed) >= 2, 60.0), "".join(lines)
+        first = node_pid(up, "imputation")
+        assert first is not None, "".join(lines)
+        os.kill(first, signal.SIGKILL)
+        before = len(imputed)
+        assert probe.spin_until(lambda: "imputation started again" in "".join(lines), 20.0), (
+            "".join(lines))  # fmt: skip
+        # the new process joins the chain: windows come again, stamped with the bag's poses
+        assert probe.spin_until(lambda: len(imputed) >= before + 2, 60.0), "".join(lines)
+        second = node_pid(up, "imputation")
+        assert second is not None and second != first
+        assert up.poll() is None, "".join(lines)  # the graph did not stop
+        up.send_signal(signal.SIGINT)
+        assert up.wait(timeout=30) == 0, "".join(lines)
+    finally:
+        if up.poll() is None:
+            up.kill()
+        probe.close()
+    output = "".join(lines)
+    assert "[up] imputation exited with code -9" in output, output
+    assert "starting it again in 0.2 s" in output
+    stamps = [m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for m in imputed]
+    assert stamps[-1] > stamps[before - 1]
+
+
+def test_a_node_that_keeps_dying_at_its_start_stops_the_graph(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from dsposer_ros.graph import GraphOptions, plan
+    from dsposer_ros.up import CRASH_LOOP_STARTS, run_processes
+
+    node = next(n for n in plan(GraphOptions(respawn=True, respawn_delay_s=0.05))
+                if n.name == "imputation")  # fmt: skip
+    started = []
+
+    def failing(n: object) -> list[str]:
+        started.append(n)
+        return [sys.executable, "-c", "import sys; print('bad parameter'); sys.exit(3)"]
+
+    assert run_processes([node], tmp_path / "logs", command=failing) == 1
+    assert len(started) == CRASH_LOOP_STARTS
+    out = capsys.readouterr().out
+    assert f"imputation exited with code 3, {CRASH_LOOP_STARTS} times" in out, out
+    assert out.count("[imputation] bad parameter") == CRASH_LOOP_STARTS
+
+
+def test_respawn_needs_separate_processes(tmp_path: Path) -> None:
+    cmd = [sys.executable, "-m", "dsposer_ros.cli", "up", "--one-process", "--respawn",
+           "--log-dir", str(tmp_path / "logs")]  # fmt: skip
+    result = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+    assert result.returncode != 0
+    assert "respawn needs each node in its own process" in result.stdout + result.stderr
