@@ -17,6 +17,7 @@ the generated body, normalised, concatenated to the conditions at the input.
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 from torch import Tensor
 
@@ -45,3 +46,18 @@ class BodyRefiner(BodyRegressor):
         for block in self.blocks:
             x = block(x)
         return body + self.head(self.norm(x)) * self.residual_std
+
+
+def borrowed_residuals(
+    generated: np.ndarray, truth: np.ndarray, rng: np.random.Generator, max_scale: float
+) -> np.ndarray:  # fmt: skip
+    """Training bodies made as wrong as the generator is off its training windows: each window's
+    generated body (B, T, 132) plus another window's residual (truth - generated) of the batch,
+    scaled by U(0, max_scale). The denoiser fits its training windows better than any other
+    (1.88 cm there against 2.61 on validation), so the refiner would otherwise learn only the
+    milder corrections of those; borrowed residuals have the generator's own structure."""
+    if max_scale <= 0 or len(generated) < 2:
+        return generated
+    other = (np.arange(len(generated)) + rng.integers(1, len(generated))) % len(generated)
+    scale = rng.uniform(0.0, max_scale, size=(len(generated), 1, 1)).astype(generated.dtype)
+    return generated + scale * (truth[other] - generated[other])

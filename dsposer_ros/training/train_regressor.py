@@ -18,13 +18,14 @@ its conditions, and trains on its share; only rank 0 evaluates, logs and saves.
 
 With --refine-data (and --refine-val) the model is the body refiner (training/body_refiner.py)
 instead: it gets, beside the conditions, the diffusion generator's body for the window (from
-training/refiner_data.py: per window one of its settings at random) and learns the correction.
+training/refiner_data.py: per window one of its settings at random, with --borrow-residuals made
+as wrong as the generator is off its training windows) and learns the correction.
 
     nice -n 10 python -m dsposer_ros.training.train_regressor \
         --data out/refine/train.npz --val out/refine/val.npz --out out/refiner \
         --refine-data out/refine/train_generated.npz \
         --refine-val out/refine/val_generated.npz --head-only-share 0 --batch 64 \
-        --eval-every 500 --max-minutes 35
+        --eval-every 500 --max-minutes 35 --borrow-residuals 2
 """
 
 from __future__ import annotations
@@ -43,7 +44,7 @@ from dsposer_ros.inference.body_condition import (
     head_only_condition,
     select_variance,
 )
-from dsposer_ros.training.body_refiner import BodyRefiner
+from dsposer_ros.training.body_refiner import BodyRefiner, borrowed_residuals
 from dsposer_ros.training.body_regressor import BodyRegressor, RegressorConfig
 from dsposer_ros.training.body_vqvae import LossWeights, forward_kinematics, reconstruction_losses
 from dsposer_ros.training.distributed import (
@@ -212,6 +213,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "refiner instead of the regressor")  # fmt: skip
     p.add_argument("--refine-val", type=Path, default=None,
                    help="the generator's bodies for --val (with --refine-data)")
+    p.add_argument("--borrow-residuals", type=float, default=0.0, metavar="MAX",
+                   help="refiner: add to each training body another window's generator "
+                   "residual scaled by U(0, MAX) (training/body_refiner.py)")  # fmt: skip
     p.add_argument("--width", type=int, default=128)
     p.add_argument("--layers", type=int, default=3)
     p.add_argument("--heads", type=int, default=4)
@@ -369,6 +373,9 @@ def train(args: argparse.Namespace, ctx: DistContext | None = None) -> list[dict
         body = torch.from_numpy(data["body"][idx[mine]].astype(np.float32)).to(ctx.device)
         offsets = torch.from_numpy(data["offsets"][idx[mine]]).to(ctx.device)
         gen = generated_bodies(data, idx, cond_rng) if refine else None
+        if gen is not None:
+            body_all = data["body"][idx].astype(np.float32)
+            gen = borrowed_residuals(gen, body_all, cond_rng, args.borrow_residuals)
         gen = None if gen is None else torch.from_numpy(gen[mine]).to(ctx.device)
         pred = predict(net, torch.from_numpy(cond[mine]).to(ctx.device), gen)
         terms = reconstruction_losses(pred, body, offsets, weights)

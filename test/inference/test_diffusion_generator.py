@@ -268,6 +268,28 @@ def test_the_committed_refiner_corrects_the_body_live_and_offline() -> None:
         assert abs(b.position_std_m.mean() / a.position_std_m.mean() - 1) < 0.1
 
 
+def test_the_draws_keep_their_rotations_about_the_refined_body() -> None:
+    from dsposer_ros.geometry import matrix_to_rot6d, rot6d_to_matrix
+    from dsposer_ros.inference.diffusion_generator import corrected_draws
+
+    rng = np.random.default_rng(3)
+
+    def rot(x: np.ndarray) -> np.ndarray:
+        return rot6d_to_matrix(x.reshape(*x.shape[:-1], 22, 6))
+
+    def rand(*shape: int) -> np.ndarray:  # proper 6D vectors
+        return matrix_to_rot6d(rot6d_to_matrix(rng.normal(size=(*shape, 22, 6))))
+
+    draws, body, refined = rand(4, 2, 5).reshape(4, 2, 5, 132), rand(2, 5), rand(2, 5)
+    body, refined = body.reshape(2, 5, 132), refined.reshape(2, 5, 132)
+    moved = corrected_draws(draws, body, refined)
+    # each draw seen from the published body is what it was seen from the body before
+    before = np.swapaxes(rot(body), -1, -2)[None] @ rot(draws)
+    after = np.swapaxes(rot(refined), -1, -2)[None] @ rot(moved)
+    np.testing.assert_allclose(after, before, atol=1e-6)
+    np.testing.assert_allclose(rot(corrected_draws(draws, body, body)), rot(draws), atol=1e-6)
+
+
 def test_position_only_hands_are_not_refined() -> None:
     """The refiner was trained on 9-D hands: position-only ones (video, Ego-Exo4D) get the
     generator's own body."""

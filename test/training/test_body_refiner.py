@@ -18,7 +18,7 @@ from dsposer_ros.inference.body_condition import COND_DIM, condition_features
 from dsposer_ros.inference.body_generator import GENERATOR_JSON, load_body_generator
 from dsposer_ros.inference.imputer import ImputedHands
 from dsposer_ros.training import export_refiner
-from dsposer_ros.training.body_refiner import BodyRefiner
+from dsposer_ros.training.body_refiner import BodyRefiner, borrowed_residuals
 from dsposer_ros.training.body_regressor import RegressorConfig
 from dsposer_ros.training.train_regressor import main
 
@@ -60,6 +60,28 @@ def test_an_untrained_refiner_returns_the_generated_body() -> None:
     cond, body = torch.randn(2, 40, COND_DIM), torch.randn(2, 40, 132)
     with torch.no_grad():
         assert torch.equal(model(cond, body), body)
+
+
+def test_borrowed_residuals_add_another_windows_scaled_error() -> None:
+    rng = np.random.default_rng(0)
+    truth = rng.normal(size=(8, 40, 132)).astype(np.float32)
+    generated = truth + 0.1 * rng.normal(size=truth.shape).astype(np.float32)
+    assert borrowed_residuals(generated, truth, rng, 0.0) is generated
+    out = borrowed_residuals(generated, truth, rng, 2.0)
+    added = out - generated
+    residual = (truth - generated).reshape(8, -1)
+    for i in range(8):  # a multiple in [0, 2] of one other window's residual, never its own
+        flat = added[i].reshape(-1)
+        j = int(np.argmax(np.abs(residual @ flat)))
+        scale = float(flat @ residual[j] / (residual[j] @ residual[j]))
+        assert j != i and 0.0 <= scale <= 2.0
+        np.testing.assert_allclose(flat, scale * residual[j], atol=1e-5)
+
+
+def test_refiner_trains_with_borrowed_residuals(files, tmp_path: Path) -> None:
+    main(_args(files, tmp_path / "a", 2, "--borrow-residuals", "2"))
+    ckpt = torch.load(tmp_path / "a" / "ckpt.pt", weights_only=False)
+    assert ckpt["train_args"]["borrow_residuals"] == 2.0
 
 
 def test_refiner_training_learns_resumes_and_records_its_kind(files, tmp_path: Path) -> None:
