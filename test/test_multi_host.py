@@ -74,7 +74,9 @@ SERVER = textwrap.dedent(
     node.create_subscription(ImputedHandTrajectory, "/hands/imputed", windows.append, qos)
     node.create_subscription(BodyPose, "/body/pose", bodies.append, qos)
     deadline = time.monotonic() + 80
-    while time.monotonic() < deadline and len(bodies) < 60:
+    # both: bodies of the first windows can be in before the last window (a reader matched
+    # late misses the first window, so the third to come is the fourth of four)
+    while time.monotonic() < deadline and (len(bodies) < 60 or len(windows) < 3):
         rclpy.spin_once(node, timeout_sec=0.1)
     print("windows", len(windows), [len(m.stamps) for m in windows], "bodies", len(bodies),
           flush=True)
