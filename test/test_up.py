@@ -7,6 +7,8 @@ import signal
 import subprocess
 import sys
 import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
@@ -48,23 +50,34 @@ def start_up(tmp_path: Path, *extra: str) -> tuple[subprocess.Popen[str], list[s
     return up, lines
 
 
-@pytest.mark.parametrize("one_process", [False, True], ids=["processes", "one_process"])
-def test_up_replays_a_bag_and_stops_cleanly_on_ctrl_c(
-    tmp_path: Path, rclpy_context: object, one_process: bool
-) -> None:
+@contextmanager
+def replaying(
+    tmp_path: Path, rclpy_context: object, *extra: str
+) -> Iterator[tuple[subprocess.Popen[str], list[str], Probe, list[ImputedHandTrajectory]]]:
+    """`dsposer up` replaying the walk bag, once its first windows are in; Ctrl-C after the
+    block, which must end it with exit code 0."""
     probe = Probe(rclpy_context)
     imputed = probe.collect(ImputedHandTrajectory, "/hands/imputed")
-    up, lines = start_up(tmp_path, *(["--one-process"] if one_process else []))
+    up, lines = start_up(tmp_path, *extra)
     try:
         assert probe.spin_until(lambda: len(imputed) >= 2, 60.0), "".join(lines)
-        nodes = children_of(up.pid)
-        assert len(nodes) == (0 if one_process else 4), nodes
+        yield up, lines, probe, imputed
         up.send_signal(signal.SIGINT)
         assert up.wait(timeout=30) == 0, "".join(lines)
     finally:
         if up.poll() is None:
             up.kill()
         probe.close()
+
+
+@pytest.mark.parametrize("one_process", [False, True], ids=["processes", "one_process"])
+def test_up_replays_a_bag_and_stops_cleanly_on_ctrl_c(
+    tmp_path: Path, rclpy_context: object, one_process: bool
+) -> None:
+    extra = ["--one-process"] if one_process else []
+    with replaying(tmp_path, rclpy_context, *extra) as (up, lines, _, imputed):
+        nodes = children_of(up.pid)
+        assert len(nodes) == (0 if one_process else 4), nodes
     output = "".join(lines)
     assert not [pid for pid in nodes if alive(pid)]
     if one_process:
@@ -102,11 +115,9 @@ def node_pid(up: subprocess.Popen[str], name: str) -> int | None:
 def test_up_respawn_brings_a_killed_node_back_into_the_chain(
     tmp_path: Path, rclpy_context: object
 ) -> None:
-    probe = Probe(rclpy_context)
-    imputed = probe.collect(ImputedHandTrajectory, "/hands/imputed")
-    up, lines = start_up(tmp_path, "--respawn", "--respawn-delay", "0.2")
-    try:
-        assert probe.spin_until(lambda: len(imputed) >= 2, 60.0), "".join(lines)
+    with replaying(tmp_path, rclpy_context, "--respawn", "--respawn-delay", "0.2") as (
+        up, lines, probe, imputed
+    ):  # fmt: skip
         first = node_pid(up, "imputation")
         assert first is not None, "".join(lines)
         os.kill(first, signal.SIGKILL)
@@ -118,12 +129,6 @@ def test_up_respawn_brings_a_killed_node_back_into_the_chain(
         second = node_pid(up, "imputation")
         assert second is not None and second != first
         assert up.poll() is None, "".join(lines)  # the graph did not stop
-        up.send_signal(signal.SIGINT)
-        assert up.wait(timeout=30) == 0, "".join(lines)
-    finally:
-        if up.poll() is None:
-            up.kill()
-        probe.close()
     output = "".join(lines)
     assert "[up] imputation exited with code -9" in output, output
     assert "starting it again in 0.2 s" in output
