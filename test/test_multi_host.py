@@ -138,4 +138,8 @@ def test_bodies_come_from_the_other_host(tmp_path: Path, discovery: str) -> None
                     (("headset side", headset_side), ("generator", generator),
                      ("headset", headset))}  # fmt: skip
     assert server.returncode == 0, (out, logs)
-    assert "windows" in out and "[20, 40" in out, out
+    # the imputation's windows of 40 samples every 20 are [20, 40, 40, 40] for the 80 poses; the
+    # probe stops at its third, or sees only the last three if its reader matched late
+    line = next(line for line in out.splitlines() if line.startswith("windows"))
+    lengths = line.split("[", 1)[1].split("]", 1)[0]
+    assert lengths in ("20, 40, 40", "20, 40, 40, 40", "40, 40, 40"), out
