@@ -49,6 +49,8 @@ DELEGATED = {
     "bench-replay": ("dsposer_ros.evaluation.bench_replay", "time a max-rate replay (graph)"),
     "bench-graph": ("dsposer_ros.evaluation.bench_graph",
                     "head pose -> body latency of the live graph at 30 / 60 Hz, CPU per node"),
+    "bench-restart": ("dsposer_ros.evaluation.bench_restart",
+                      "kill a node of the live graph: back after respawn vs a standby"),
     "soak": ("dsposer_ros.evaluation.soak",
              "an hour of the live graph at 60 Hz with faults: recovery, RSS, drops per node"),
     "data-stats": ("dsposer_ros.data.stats", "visibility statistics of the motion data"),
@@ -87,7 +89,7 @@ def _cmd_up(args: argparse.Namespace) -> int:
         overrides=overrides, headset=args.headset or "", foxglove=args.foxglove,
         only=tuple(args.nodes), respawn=args.respawn, respawn_delay_s=args.respawn_delay,
     )  # fmt: skip
-    return run(plan(options), args.log_dir, one_process=args.one_process)
+    return run(plan(options), args.log_dir, one_process=args.one_process, standby=args.standby)
 
 
 def _cmd_monitor(args: argparse.Namespace) -> int:
@@ -204,6 +206,9 @@ def build_parser() -> argparse.ArgumentParser:
                     "recorder); one that keeps dying right after its start stops the graph")
     up.add_argument("--respawn-delay", type=float, default=0.5, metavar="S",
                     help="seconds before a dead node is started again (default 0.5)")
+    up.add_argument("--standby", action="store_true",
+                    help="with --respawn: keep a spare process per processing node, imported "
+                    "and waiting, that takes over at once when the node dies")  # fmt: skip
     up.add_argument("--record", type=Path, default=None, help="record the chain into this bag")
     up.add_argument("--log-dir", type=Path, default=Path("out/up/logs"), help="node logs")
     up.add_argument("--foxglove", action="store_true",

@@ -88,9 +88,17 @@ def _die_with_parent() -> None:
         pass
 
 
-def _echo_lines(stream: IO[bytes], log_path: Path, prefix: str, lock: threading.Lock) -> None:
+def _standby_child() -> None:
+    """_die_with_parent, and the standby's signals blocked from before exec (the mask is
+    inherited), so a takeover or a stop sent while Python starts waits for it."""
+    _die_with_parent()
+    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGUSR1, signal.SIGINT, signal.SIGTERM})
+
+
+def _echo_lines(stream: IO[bytes], log_path: Path, prefix: str, lock: threading.Lock,
+                append: bool = False) -> None:
     """Copy a child's output to its log file and, each line prefixed, to our stdout."""
-    with log_path.open("wb") as log:
+    with log_path.open("ab" if append else "wb") as log:
         for line in iter(stream.readline, b""):
             log.write(line)
             log.flush()
@@ -165,19 +173,22 @@ class ProcessGraph:
         self.processes.append(proc)
         return proc
 
-    def start_command(self, name: str, cmd: list[str]) -> NodeProcess:
+    def start_command(self, name: str, cmd: list[str], standby: bool = False) -> NodeProcess:
         """Start `cmd` in a session of its own (a Ctrl-C in the terminal reaches only us, and we
         stop the nodes in order), its output to <log_dir>/<name>.log and to stdout as
-        `[name] line`."""
+        `[name] line`. standby: cmd is a dsposer_ros.standby process."""
         popen = subprocess.Popen(
             cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=self.env,
-            start_new_session=True, preexec_fn=_die_with_parent,
+            start_new_session=True, preexec_fn=_standby_child if standby else _die_with_parent,
         )  # fmt: skip
         log_path = self.log_dir / f"{name}.log"
+        # a node started again (respawn, a standby) adds to its log: the last words of the one
+        # that died stay there
+        again = any(p.name == name for p in self.processes)
         assert popen.stdout is not None
         thread = threading.Thread(
-            target=_echo_lines, args=(popen.stdout, log_path, f"[{name}] ", self._echo_lock),
-            daemon=True,
+            target=_echo_lines,
+            args=(popen.stdout, log_path, f"[{name}] ", self._echo_lock, again), daemon=True,
         )  # fmt: skip
         thread.start()
         proc = NodeProcess(name, popen, log_path, thread)
@@ -227,6 +238,14 @@ def wait_until(predicate: Any, timeout_s: float, period_s: float = 0.05) -> bool
             return True
         time.sleep(period_s)
     return bool(predicate())
+
+
+def standby_command(node: Any) -> list[str]:
+    """node_command's node as a standby (dsposer_ros.standby): imported, waiting to take over."""
+    from dsposer_ros.graph import NODES
+
+    module = next(e.node_class.partition(":")[0] for e in NODES if e.executable == node.executable)
+    return [sys.executable, "-m", "dsposer_ros.standby", module, *node_command(node)[1:]]
 
 
 def node_command(node: Any) -> list[str]:

@@ -136,6 +136,48 @@ def test_up_respawn_brings_a_killed_node_back_into_the_chain(
     assert stamps[-1] > stamps[before - 1]
 
 
+def standby_pids(up: subprocess.Popen[str], module: str) -> list[int]:
+    """Processes started as standbys of `module` (one that took over is among them)."""
+    found = []
+    for pid in children_of(up.pid):
+        try:
+            argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if alive(pid) and argv[2:4] == [b"dsposer_ros.standby", module.encode()]:
+            found.append(pid)
+    return found
+
+
+def test_up_standby_takes_over_a_killed_node(tmp_path: Path, rclpy_context: object) -> None:
+    module = "dsposer_ros.nodes.imputation"
+    ready = f"[imputation] standby for {module}: ready"
+    with replaying(tmp_path, rclpy_context, "--respawn", "--standby") as (
+        up, lines, probe, imputed
+    ):  # fmt: skip
+        assert probe.spin_until(lambda: ready in "".join(lines), 30.0), "".join(lines)
+        first, spares = node_pid(up, "imputation"), standby_pids(up, module)
+        assert first is not None and len(spares) == 1, "".join(lines)
+        spare = spares[0]
+        os.kill(first, signal.SIGKILL)
+        before = len(imputed)
+        took = f"its standby (pid {spare}) takes over (restart 1)"
+        assert probe.spin_until(lambda: took in "".join(lines), 20.0), "".join(lines)
+        # the standby is the node now: windows come again, from it
+        assert probe.spin_until(lambda: len(imputed) >= before + 2, 60.0), "".join(lines)
+        assert alive(spare) and not alive(first)
+        # and the node has a new standby
+        assert probe.spin_until(lambda: "".join(lines).count(ready) >= 2, 30.0), "".join(lines)
+        assert len(set(standby_pids(up, module)) - {spare}) == 1
+        assert up.poll() is None, "".join(lines)
+        children = children_of(up.pid)
+    output = "".join(lines)
+    assert "starting it again" not in output, output  # the standby, not a delayed start
+    assert "[imputation] standby for dsposer_ros.nodes.imputation: taking over" in output
+    assert not [pid for pid in children if alive(pid)]  # Ctrl-C stopped the standbys too
+    assert "Traceback" not in output, output
+
+
 def test_a_node_that_keeps_dying_at_its_start_stops_the_graph(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

@@ -10,7 +10,8 @@ poses at --head-hz and its hands at 30 Hz, the recording looped, stamps always i
 (soak_input.py). On a schedule (soak_faults.py: every --fault-every s, closer where the run is
 short, so that --minutes 5 meets every kind once) it injects: NaN poses, zero quaternions, a burst
 (200 head periods held back, then sent at once), time jumps (10 s forward, 10 s back), the hands
-stopping for 5 s, and a SIGKILL of each node, started again as `dsposer up` starts it.
+stopping for 5 s, and a SIGKILL of each node, started again as `dsposer up` starts it (with
+--standby: its standby takes over, as `dsposer up --respawn --standby`).
 
 Per fault: recovery, from the end of the fault (a kill: the restarted node's /hmd/pose
 subscription discovered) until the bodies on /body/pose answer the head poses published since,
@@ -40,6 +41,7 @@ from dsposer_ros.evaluation import soak_faults as sf
 from dsposer_ros.evaluation.bench_graph import DEFAULT_BAG, BodyWatch, cpu_seconds
 from dsposer_ros.evaluation.soak_input import HEAD_TOPIC, HeadsetInput, load_frames
 from dsposer_ros.resources import find_resource
+from dsposer_ros.standby import NEXT_STANDBY_AFTER_S, TAKE_OVER
 
 BAD_POSE_KINDS = ("nan_pose", "zero_quaternion")
 RESTART_TIMEOUT_S = 60.0
@@ -60,6 +62,8 @@ class GraphNode:
     rss_max: float = 0.0
     cpu_s: float = 0.0  # of the processes gone
     old_drops: Counter[str] = field(default_factory=Counter)  # of the processes gone
+    spare: Any = None  # --standby: its standby process (launching.NodeProcess), waiting
+    spare_due: float | None = None  # when to start the next standby
 
 
 @dataclass
@@ -83,7 +87,7 @@ class Soak:
 
     def run(self) -> dict[str, Any]:
         from dsposer_ros.graph import GraphOptions, plan
-        from dsposer_ros.launching import ProcessGraph, node_command, wait_until
+        from dsposer_ros.launching import ProcessGraph, node_command, standby_command, wait_until
 
         a = self.args
         frames = load_frames(a.bag, a.out, a.head_hz)
@@ -92,12 +96,14 @@ class Soak:
         self.watch = watch = BodyWatch("soak")
         self.input = HeadsetInput(watch.node, frames, a.head_hz)
         self.graph = ProcessGraph(a.out / "logs")
-        self.node_command = node_command
+        self.node_command, self.standby_command = node_command, standby_command
         self.nodes: dict[str, GraphNode] = {}
         try:
             for p in planned:
                 proc = self.graph.start_command(p.name, node_command(p))
                 self.nodes[p.name] = GraphNode(p, proc, [proc.pid])
+                if a.standby:
+                    self.nodes[p.name].spare_due = 0.0
             names = set(self.nodes)
             if not wait_until(lambda: names <= set(self._head_subscribers().values())
                               and watch.node.count_publishers("/body/pose") > 0, 120):  # fmt: skip
@@ -106,6 +112,8 @@ class Soak:
         finally:
             for node in sorted(self.nodes.values(), key=lambda n: n.planned.stop_order):
                 self.graph.stop(node.proc, timeout_s=20)
+                if node.spare is not None:
+                    self.graph.stop(node.spare, timeout_s=10)
             watch.close()
         return self._report()
 
@@ -219,8 +227,13 @@ class Soak:
             os.kill(node.proc.pid, signal.SIGKILL)
         node.proc.popen.wait()
         self.killing.discard(name)
-        node.proc = self.graph.start_command(f"{name}.{len(node.pids)}",
-                                             self.node_command(node.planned))  # fmt: skip
+        if node.spare is not None and node.spare.popen.poll() is None:
+            node.spare.popen.send_signal(TAKE_OVER)  # as `dsposer up --respawn --standby`
+            node.proc, node.spare = node.spare, None
+            node.spare_due = time.monotonic() + NEXT_STANDBY_AFTER_S
+        else:
+            node.proc = self.graph.start_command(f"{name}.{len(node.pids)}",
+                                                 self.node_command(node.planned))  # fmt: skip
         node.pids.append(node.proc.pid)
 
     def _head_subscribers(self) -> dict[bytes, str]:
@@ -237,6 +250,14 @@ class Soak:
 
     def _check_nodes(self, now: float) -> None:
         for name, node in self.nodes.items():
+            if node.spare is not None and node.spare.popen.poll() is not None:
+                say(f"the standby of {name} exited while it waited (log {node.spare.log_path})")
+                node.spare, node.spare_due = None, now + NEXT_STANDBY_AFTER_S
+            if node.spare is None and node.spare_due is not None and now >= node.spare_due:
+                node.spare = self.graph.start_command(
+                    f"{name}.{len(node.pids)}.standby", self.standby_command(node.planned),
+                    standby=True)  # fmt: skip
+                node.spare_due = None
             code = node.proc.popen.poll()
             if code is not None and name not in self.killing:
                 node.deaths.append(code)
@@ -308,6 +329,7 @@ class Soak:
             problems.append(f"fault kinds never injected: {', '.join(missing)}")
         return {
             "benchmark": "soak", "minutes": a.minutes, "head_hz": a.head_hz,
+            "restart": "standby takes over" if a.standby else "started again after the kill",
             "fault_every_s": a.fault_every, "bag": str(a.bag), "window_s": round(sf.WINDOW_S, 3),
             "thresholds": {
                 "recovery": "<= one window", "steady": f">= {sf.STEADY_SHARE:.0%} of the head "
@@ -359,6 +381,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--domain", type=int, default=200 + os.getpid() % 30,
                    help="ROS domain of the soak's graph (its own: faults stay out of any other "
                         "graph on this machine)")  # fmt: skip
+    p.add_argument("--standby", action="store_true",
+                   help="each node has a standby that takes over when it is killed, as "
+                        "`dsposer up --respawn --standby` (default: started again after the kill)")
     p.add_argument("--out", type=Path, default=Path("out/soak"))
     args = p.parse_args(argv)
     args.bag = args.bag or find_resource(DEFAULT_BAG)
