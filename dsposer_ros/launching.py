@@ -245,7 +245,12 @@ def standby_command(node: Any) -> list[str]:
     from dsposer_ros.graph import NODES
 
     module = next(e.node_class.partition(":")[0] for e in NODES if e.executable == node.executable)
-    return [sys.executable, "-m", "dsposer_ros.standby", module, *node_command(node)[1:]]
+    # onnxruntime only where the node will load a model (~20 MB a process that does not need it)
+    models = node.name in ("imputation", "body_generator") or (
+        node.name == "hand_detection" and node.params.get("mode") == "video")
+    preload = ["--preload", "onnxruntime"] if models else []
+    return [sys.executable, "-m", "dsposer_ros.standby", *preload, module,
+            *node_command(node)[1:]]  # fmt: skip
 
 
 def node_command(node: Any) -> list[str]:

@@ -1,9 +1,10 @@
 """A node's process started ahead of need, for `dsposer up --standby`.
 
-    python -m dsposer_ros.standby MODULE [NODE ARGS...]
+    python -m dsposer_ros.standby [--preload onnxruntime]... MODULE [NODE ARGS...]
 
-imports the node's module and what it will load (rclpy, the messages, numpy, onnxruntime: most
-of a node's start, ~0.7 s of its ~0.8 s here), then waits with no ROS participant, so it is not
+imports the node's module and what it will load (rclpy, the messages, numpy; with --preload,
+modules it imports only when it loads a model): most of a node's start, ~0.7 s of its ~0.8 s
+here. Then it waits with no ROS participant, so it is not
 part of the graph. SIGUSR1 makes it the node: it runs MODULE's main with the node's arguments,
 as the node's own command would. SIGINT / SIGTERM while it waits end it quietly (exit 0).
 """
@@ -28,15 +29,18 @@ def main(argv: list[str] | None = None) -> int:
     # covers Python's own start.
     signal.pthread_sigmask(signal.SIG_BLOCK, _WAITED)
     argv = sys.argv[1:] if argv is None else argv
+    preload = []
+    while argv and argv[0] == "--preload" and len(argv) > 1:
+        preload.append(argv[1])
+        argv = argv[2:]
     if not argv:
-        print("usage: python -m dsposer_ros.standby MODULE [NODE ARGS...]", file=sys.stderr)
+        print("usage: python -m dsposer_ros.standby [--preload M]... MODULE [ARGS...]",
+              file=sys.stderr)  # fmt: skip
         return 2
     module_name, node_args = argv[0], argv[1:]
     module = importlib.import_module(module_name)
-    try:
-        import onnxruntime  # noqa: F401  (imported by the nodes only when they load a model)
-    except ImportError:
-        pass
+    for name in preload:  # what the node imports only when it loads its model
+        importlib.import_module(name)
     print(f"standby for {module_name}: ready", flush=True)
     got = signal.sigwait(_WAITED)
     if got != TAKE_OVER:

@@ -113,3 +113,16 @@ def test_standby_needs_respawn(tmp_path: Path) -> None:
     result = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
     assert result.returncode != 0
     assert "it needs --respawn" in result.stdout + result.stderr
+
+
+def test_the_standby_command_preloads_onnxruntime_where_a_model_is_loaded() -> None:
+    from dsposer_ros.graph import GraphOptions, plan
+    from dsposer_ros.launching import node_command, standby_command
+
+    for mode, with_models in (("simulated_fov", {"imputation", "body_generator"}),
+                              ("video", {"imputation", "body_generator", "hand_detection"})):
+        for node in plan(GraphOptions(mode=mode, respawn=True)):
+            cmd = standby_command(node)
+            assert cmd[1:3] == ["-m", "dsposer_ros.standby"]
+            assert ("onnxruntime" in cmd) == (node.name in with_models), (mode, node.name)
+            assert cmd[-len(node_command(node)) + 1:] == node_command(node)[1:]

@@ -144,7 +144,7 @@ def standby_pids(up: subprocess.Popen[str], module: str) -> list[int]:
             argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
         except OSError:
             continue
-        if alive(pid) and argv[2:4] == [b"dsposer_ros.standby", module.encode()]:
+        if alive(pid) and argv[2] == b"dsposer_ros.standby" and module.encode() in argv:
             found.append(pid)
     return found
 
