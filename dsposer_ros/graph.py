@@ -31,7 +31,7 @@ EVALUATION_TOPICS = ["/ground_truth/hands", "/ground_truth/body"]
 # frame: a short lead keeps bursts small (camera images are large, their queue holds 30). Windows
 # answer every stride (20 frames, 0.67 s): their lead must be longer; bodies come with the
 # windows. (A graph without a body model answers nothing there: the player waits
-# flow.stall_timeout_s, warns and plays on unpaced.)
+# flow.stall_timeout_s, warns and plays on without waiting for it.)
 PROGRESS_TOPICS = {"/hands/observations": 0.2, "/hands/imputed": 1.0, "/body/pose": 1.0}
 
 

@@ -9,7 +9,8 @@ Flow control (`flow.progress_topics`): the player reads the header stamps the gr
 those topics and keeps its bag time at most `flow.max_lead_s` ahead of the graph's answer on each
 (dsposer_ros/bags/pacing.py), so a replay as fast as possible goes as fast as the graph can take
 and no queue overflows: the graph computes what it computes at 1x. If the graph stops answering
-for `flow.stall_timeout_s`, the player warns and plays on unpaced until it answers again.
+on a topic for `flow.stall_timeout_s`, the player warns and plays on without waiting for that
+topic until it answers again; the topics that still answer go on pacing it.
 """
 
 from __future__ import annotations
@@ -92,8 +93,8 @@ class BagPlayer(Node):
         )  # fmt: skip
         self.stall_timeout_s = declare(
             self, "flow.stall_timeout_s", 2.0,
-            "Flow control: if the graph answers nothing for this long (steady time), play on "
-            "unpaced until it answers again.",
+            "Flow control: if a progress topic holding playback up gets no answer for this long "
+            "(steady time), play on without waiting for it until it answers again.",
             min_value=0.1,
         )  # fmt: skip
         self.start_delay_s = declare(
@@ -111,7 +112,9 @@ class BagPlayer(Node):
         self._limiters: dict[str, LeadLimiter] = {}
         self._progress = threading.Condition()
         self._last_answer = time.monotonic()
-        self._unpaced = False
+        # progress topics that stopped answering: not waited for until they answer again (a node
+        # that died and is starting again, a graph without a body model)
+        self._stalled: set[str] = set()
         self._clock_ns: int | None = None
         self._clock_pub = self.create_publisher(Clock, "/clock", QoSProfile(depth=10))
         try:
@@ -236,7 +239,7 @@ class BagPlayer(Node):
             with self._progress:
                 self._limiters[topic].answered(stamp.sec * 1_000_000_000 + stamp.nanosec)
                 self._last_answer = time.monotonic()
-                self._unpaced = False
+                self._stalled.discard(topic)
                 self._progress.notify_all()
 
         return self.create_subscription(
@@ -247,16 +250,21 @@ class BagPlayer(Node):
         """Block until every progress topic allows this message; -> seconds waited."""
         start = time.monotonic()
         with self._progress:
-            while not self._stop.is_set() and not self._unpaced:
-                if all(lim.may_play(log_time_ns) for lim in self._limiters.values()):
+            while not self._stop.is_set():
+                blocking = sorted(t for t, lim in self._limiters.items()
+                                  if t not in self._stalled and not lim.may_play(log_time_ns))
+                if not blocking:
                     break
                 silent = time.monotonic() - max(self._last_answer, start)
                 if silent >= self.stall_timeout_s:
-                    self._unpaced = True
+                    # only these: the topics that still answer keep pacing the replay (a restarted
+                    # node needs a steady stream, not one paused at each stall)
+                    self._stalled.update(blocking)
                     self.diagnostics.drop(
-                        "flow control: the graph stopped answering; playing on unpaced",
-                        f"no answer on {sorted(self._limiters)} for {self.stall_timeout_s} s",
-                    )
+                        "flow control: the graph stopped answering; playing on without waiting "
+                        "for those topics until they answer again",
+                        f"no answer on {blocking} for {self.stall_timeout_s} s",
+                    )  # fmt: skip
                     break
                 self._progress.wait(self.stall_timeout_s - silent)
             for limiter in self._limiters.values():

@@ -107,3 +107,38 @@ def test_the_player_waits_for_as_many_subscribers_as_asked(tmp_path, rclpy_conte
     probe.close()
     assert len(first) == FRAMES_1X and len(late) == FRAMES_1X, (len(first), len(late))
     assert "starting with" not in player.log()
+
+
+def test_a_topic_that_stops_answering_does_not_stall_the_others(tmp_path, rclpy_context) -> None:
+    """A node downstream dies (its topic goes quiet) while the rest of the graph answers: the
+    player stalls once, then goes on paced by the topics that answer (a restarted node needs a
+    steady stream to fill its window), and waits on the quiet topic again once it answers."""
+    bag = write_sample_bag(tmp_path / "bag", frames=FRAMES)
+    probe = Probe(rclpy_context)
+    every = probe.publisher(HandObservations, "/test/every_frame")
+    windows = probe.publisher(HandObservations, "/test/windows")
+    poses: list[PoseStamped] = []
+
+    def on_pose(msg: PoseStamped) -> None:
+        poses.append(msg)
+        every.publish(stamped(HandObservations(), stamp_ns(msg.header.stamp)))
+        if len(poses) <= 40 or len(poses) >= 150:  # dead from frame 41 to 149, then back
+            windows.publish(stamped(HandObservations(), stamp_ns(msg.header.stamp)))
+
+    probe.node.create_subscription(PoseStamped, "/hmd/pose", on_pose, RELIABLE)
+    with ProcessGraph(tmp_path / "logs") as graph:
+        player = graph.start("bag_player", {
+            "bag": str(bag), "rate": 0.0, "topics": ["/hmd/pose"], "wait_for_subscribers_s": 20.0,
+            "flow.progress_topics": ["/test/every_frame", "/test/windows"],
+            "flow.max_lead_s": [LEAD_S], "flow.stall_timeout_s": 1.0,
+        })  # fmt: skip
+        assert probe.spin_until(lambda: player.popen.poll() is not None, 60), player.log()
+        assert player.popen.returncode == 0, player.log()
+        probe.spin_for(0.3)
+    assert len(poses) == FRAMES
+    log = player.log()
+    assert "stopped answering" in log and "['/test/windows']" in log, log
+    # one stall: the player did not go back to waiting on the quiet topic at each answer of the
+    # other (that made it stall every flow.stall_timeout_s while the node was away)
+    assert "1 so far" in log and "2 so far" not in log, log
+    probe.close()
