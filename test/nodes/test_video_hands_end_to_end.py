@@ -221,7 +221,14 @@ def test_video_mode_finds_the_composited_hands(tmp_path: Path, model_installed: 
         print(f"{name}: {v.get('detection ms per frame')} ms per frame, "
               f"{v.get('guided: palm search skipped', 0)} frames skipped")
     assert "guided: palm search skipped" not in last["/hand_detection"]
-    assert sum(m.right.visible for m in guided) >= sum(m.right.visible for m in plain) - 3
+    # guidance loses no hand the full-frame search finds, on the frames both answered (images are
+    # best effort: under load one node may lose frames the other gets; CI once saw 128 vs 149
+    # counted over all frames)
+    both = {stamp_ns(m.header.stamp) for m in guided} & {stamp_ns(m.header.stamp) for m in plain}
+    seen = {label: sum(m.right.visible for m in out if stamp_ns(m.header.stamp) in both)
+            for label, out in (("guided", guided), ("plain", plain))}  # fmt: skip
+    assert len(both) >= 0.75 * len(stamps), len(both)
+    assert seen["guided"] >= seen["plain"] - 3, seen
     # The stand-in puts both hands outside the image on most of the 13 hand-free frames, the
     # bag's first: those a loaded machine lost (best-effort images and head poses, first
     # messages) the node never saw, so the bound is on the hand-free frames it answered. The
