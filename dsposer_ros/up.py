@@ -148,8 +148,8 @@ def run_processes(
                     say(f"{name} exited with code {code} after {lived:.1f} s: starting it "
                         f"again in {s.node.respawn_delay_s:g} s")  # fmt: skip
                     s.due = now + s.node.respawn_delay_s
-                    if standby:
-                        s.spare_due = s.due + s.node.respawn_delay_s
+                    if standby:  # as after a takeover: not while the new node starts
+                        s.spare_due = s.due + NEXT_STANDBY_AFTER_S
     finally:
         if stop.requested:
             say("stopping (upstream first; each node handles what it was sent)")
