@@ -126,21 +126,30 @@ def body_metrics(r: dict, fps: float = 30.0) -> dict:
     return out
 
 
-def _draw(ax: object, joints: np.ndarray, color: str, label: str | None) -> None:
-    for j, parent in enumerate(skeleton.PARENTS):
-        if parent < 0:
-            continue
-        seg = joints[[parent, j]]
-        ax.plot(seg[:, 0], seg[:, 1], color=color, lw=2, label=label if j == 1 else None)  # type: ignore[attr-defined]
+def _bones(joints: np.ndarray) -> np.ndarray:
+    """(x, y) of every bone as one polyline, NaN between bones: one artist per skeleton."""
+    pairs = [(parent, j) for j, parent in enumerate(skeleton.PARENTS) if parent >= 0]
+    out = np.full((3 * len(pairs), 2), np.nan)
+    for k, (parent, j) in enumerate(pairs):
+        out[3 * k], out[3 * k + 1] = joints[parent], joints[j]
+    return out
 
 
-def _draw_truth(ax: object, r: dict, i: int, centre: np.ndarray, axis: int) -> None:
-    """The ground truth: its skeleton where it is ours, else the joints scored as points."""
-    if len(r.get("joint_names", skeleton.JOINT_NAMES)) == skeleton.NUM_JOINTS:
-        _draw(ax, _view(r["truth"][i], centre, axis), "black", "ground truth")
-        return
-    pts = _view(r["truth"][i], centre, axis)
-    ax.plot(pts[:, 0], pts[:, 1], "ko", ms=4, label="ground truth (shared joints)")  # type: ignore[attr-defined]
+def _truth_points(r: dict, i: int, centre: np.ndarray, axis: int) -> np.ndarray:
+    """The ground truth: its bones where it is our skeleton, else the scored joints as points."""
+    view = _view(r["truth"][i], centre, axis)
+    return _bones(view) if _truth_is_ours(r) else view
+
+
+def _truth_is_ours(r: dict) -> bool:
+    return len(r.get("joint_names", skeleton.JOINT_NAMES)) == skeleton.NUM_JOINTS
+
+
+def _truth_style(r: dict) -> dict:
+    if _truth_is_ours(r):
+        return {"color": "black", "lw": 2, "label": "ground truth"}
+    return {"color": "black", "ls": "none", "marker": "o", "ms": 4,
+            "label": "ground truth (shared joints)"}  # fmt: skip
 
 
 def _centre(r: dict, i: int) -> np.ndarray:
@@ -171,8 +180,9 @@ def plot_bodies(r: dict, png: Path, gif: Path | None = None, frames: int = 90) -
         for row, axis in enumerate((1, 0)):
             ax = axes[row, k]
             centre = _centre(r, i)
-            _draw_truth(ax, r, i, centre, axis)
-            _draw(ax, _view(pred[i], centre, axis), "tab:orange", "generated")
+            ax.plot(*_truth_points(r, i, centre, axis).T, **_truth_style(r))
+            ax.plot(*_bones(_view(pred[i], centre, axis)).T, color="tab:orange", lw=2,
+                    label="generated")  # fmt: skip
             ax.set_aspect("equal")
             ax.set_xlim(-1.0, 1.0)
             ax.set_ylim(-0.05, 2.0)
@@ -198,31 +208,47 @@ def plot_bodies(r: dict, png: Path, gif: Path | None = None, frames: int = 90) -
 
 
 def _animate(r: dict, gif: Path, frames: int) -> None:
+    """Front and side views frame by frame. The axes are drawn once and only the skeletons
+    and the clock are redrawn on them (blitting): a full redraw per frame took ~0.5 s, most
+    of it tick labels, and made the demo's report the slowest part of a short replay."""
     import matplotlib.pyplot as plt
-    from matplotlib.animation import FuncAnimation, PillowWriter
+    from PIL import Image
 
     pred = r.get("pred_full", r["pred"])
     picks = np.linspace(0, len(pred) - 1, min(frames, len(pred))).astype(int)
     fig, axes = plt.subplots(1, 2, figsize=(7, 4))
-
-    def frame(n: int) -> None:
-        i = picks[n]
-        for ax, axis in zip(axes, (1, 0), strict=True):
-            ax.clear()
-            centre = _centre(r, i)
-            _draw_truth(ax, r, i, centre, axis)
-            _draw(ax, _view(pred[i], centre, axis), "tab:orange", "generated")
-            ax.set_aspect("equal")
-            ax.set_xlim(-1.0, 1.0)
-            ax.set_ylim(-0.05, 2.0)
-            ax.set_title(("front" if axis == 1 else "side")
-                         + f"  t = {(r['stamps_ns'][i] - r['stamps_ns'][0]) / 1e9:.1f} s",
-                         fontsize=9)  # fmt: skip
-        axes[0].legend(loc="upper right", fontsize=7)
-
-    anim = FuncAnimation(fig, frame, frames=len(picks))
-    anim.save(gif, writer=PillowWriter(fps=10))
+    views = []
+    for ax, axis in zip(axes, (1, 0), strict=True):
+        ax.set_aspect("equal")
+        ax.set_xlim(-1.0, 1.0)
+        ax.set_ylim(-0.05, 2.0)
+        ax.set_title("front" if axis == 1 else "side", fontsize=9)
+        (truth_line,) = ax.plot([], [], animated=True, **_truth_style(r))
+        (pred_line,) = ax.plot([], [], color="tab:orange", lw=2, label="generated",
+                               animated=True)  # fmt: skip
+        clock = ax.text(0.03, 0.97, "", transform=ax.transAxes, va="top", fontsize=8,
+                        animated=True)  # fmt: skip
+        views.append((ax, axis, truth_line, pred_line, clock))
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=2, frameon=False, fontsize=8)
+    fig.tight_layout(rect=(0, 0.06, 1, 1))
+    fig.canvas.draw()
+    backgrounds = [fig.canvas.copy_from_bbox(ax.bbox) for ax in axes]
+    images = []
+    for i in picks:
+        centre = _centre(r, i)
+        for (ax, axis, truth_line, pred_line, clock), background in zip(views, backgrounds,
+                                                                          strict=True):
+            fig.canvas.restore_region(background)
+            truth_line.set_data(*_truth_points(r, i, centre, axis).T)
+            pred_line.set_data(*_bones(_view(pred[i], centre, axis)).T)
+            clock.set_text(f"t = {(r['stamps_ns'][i] - r['stamps_ns'][0]) / 1e9:.1f} s")
+            for artist in (truth_line, pred_line, clock):
+                ax.draw_artist(artist)
+        rgba = np.asarray(fig.canvas.buffer_rgba())
+        images.append(Image.fromarray(rgba[..., :3].copy()))
     plt.close(fig)
+    images[0].save(gif, save_all=True, append_images=images[1:], duration=100, loop=0)
 
 
 def summary_markdown(m: dict) -> str:
