@@ -35,6 +35,15 @@
         </userTransports>
         <useBuiltinTransports>false</useBuiltinTransports>
         <builtin>
+          <!-- A participant that starts (a node restarted, a standby taking over) learns of the
+               running ones from their periodic announcement if it missed their first reply: with
+               Fast DDS's 3 s period its first message came up to 2.9 s after its
+               subscription, with 0.5 s up to 0.49 s (20 starts), at 0.19 % of a core per idle
+               participant instead of 0.02 % (python -m dsposer_ros.ros.bench_discovery;
+               docs/architecture.md, "Discovery"). -->
+          <discovery_config>
+            <leaseAnnouncement><sec>0</sec><nanosec>500000000</nanosec></leaseAnnouncement>
+          </discovery_config>
           <metatrafficUnicastLocatorList>
             <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
           </metatrafficUnicastLocatorList>

@@ -153,6 +153,9 @@ class NodeEntry:
     # Stopping order: lower first. Upstream first, so each node drains what it was sent.
     stop_order: int = 50
     respawnable: bool = True  # with GraphOptions.respawn
+    # Whether the node, with these parameters, loads an ONNX model: its standby then imports
+    # onnxruntime too (~20 MB in a process that does not need it).
+    loads_model: Callable[[dict[str, Any]], bool] = lambda params: False
 
 
 NODES = [
@@ -164,11 +167,12 @@ NODES = [
               selected=lambda o: bool(o.headset), params=_headset_params, stop_order=5),
     NodeEntry("hand_detection", "hand_detection",
               "dsposer_ros.nodes.hand_detection:HandDetectionNode", params=_detection_params,
-              stop_order=10),
+              stop_order=10, loads_model=lambda params: params.get("mode") == "video"),
     NodeEntry("imputation", "imputation", "dsposer_ros.nodes.imputation:ImputationNode",
-              params=_imputation_params, stop_order=20),
+              params=_imputation_params, stop_order=20, loads_model=lambda params: True),
     NodeEntry("body_generator", "body_generator",
-              "dsposer_ros.nodes.body_generator:BodyGeneratorNode", stop_order=30),
+              "dsposer_ros.nodes.body_generator:BodyGeneratorNode", stop_order=30,
+              loads_model=lambda params: True),
     NodeEntry("bag_recorder", "bag_recorder", "dsposer_ros.nodes.bag_recorder:BagRecorder",
               selected=lambda o: bool(o.record), params=_recorder_params, stop_order=90,
               respawnable=False),

@@ -244,11 +244,9 @@ def standby_command(node: Any) -> list[str]:
     """node_command's node as a standby (dsposer_ros.standby): imported, waiting to take over."""
     from dsposer_ros.graph import NODES
 
-    module = next(e.node_class.partition(":")[0] for e in NODES if e.executable == node.executable)
-    # onnxruntime only where the node will load a model (~20 MB a process that does not need it)
-    models = node.name in ("imputation", "body_generator") or (
-        node.name == "hand_detection" and node.params.get("mode") == "video")
-    preload = ["--preload", "onnxruntime"] if models else []
+    entry = next(e for e in NODES if e.executable == node.executable)
+    preload = ["--preload", "onnxruntime"] if entry.loads_model(node.params) else []
+    module = entry.node_class.partition(":")[0]
     return [sys.executable, "-m", "dsposer_ros.standby", *preload, module,
             *node_command(node)[1:]]  # fmt: skip
 
