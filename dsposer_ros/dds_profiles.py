@@ -72,11 +72,16 @@ def _profile(local: str, builtin: str, prefix: str = "") -> str:
 
 
 def peers_profile(local: str, peers: list[str]) -> str:
-    """Unicast discovery between the listed hosts."""
+    """Unicast discovery between the listed hosts, announcing every 0.5 s as the loopback
+    profile does (a node that restarts hears the others within ~0.5 s instead of up to 3 s;
+    docs/architecture.md, "Discovery")."""
     local = _ip(local)
     hosts = [local, *(_ip(p) for p in peers)]
     initial = "".join(_locator(h) for h in dict.fromkeys(hosts))
     builtin = f"""
+          <discovery_config>
+            <leaseAnnouncement><sec>0</sec><nanosec>500000000</nanosec></leaseAnnouncement>
+          </discovery_config>
           <metatrafficUnicastLocatorList>{_locator(local)}</metatrafficUnicastLocatorList>
           <initialPeersList>{initial}</initialPeersList>"""
     return _profile(local, builtin)

@@ -29,7 +29,7 @@ HEADSET = textwrap.dedent(
     """
     import time, numpy as np, rclpy
     from geometry_msgs.msg import PoseStamped
-    from dsposer_msgs.msg import HandObservations, HandObservation
+    from dsposer_msgs.msg import BodyPose, HandObservations, HandObservation, ImputedHandTrajectory
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from dsposer_ros.ros.conversions import hand_observation, numpy_to_pose, to_stamp
     rclpy.init()
@@ -37,6 +37,11 @@ HEADSET = textwrap.dedent(
     qos = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
     heads = node.create_publisher(PoseStamped, "/hmd/pose", qos)
     hands = node.create_publisher(HandObservations, "/hands/device", qos)
+    # A discovery server tells a client only of the endpoints that match its own: a silent
+    # writer of windows and a reader of bodies let this probe see the route to host B (else it
+    # waited its whole deadline, 40 s, with the server profiles)
+    node.create_publisher(ImputedHandTrajectory, "/hands/imputed", qos)
+    node.create_subscription(BodyPose, "/body/pose", lambda m: None, qos)
     deadline = time.monotonic() + 40
     # head poses go to both hosts: hand detection and the imputation here, the body generator
     # there; and the windows' way to host B (the generator and the server listen) is known here
@@ -45,6 +50,7 @@ HEADSET = textwrap.dedent(
         and node.count_subscribers("/hands/imputed") >= 2
         and node.count_publishers("/body/pose") >= 1):
         rclpy.spin_once(node, timeout_sec=0.1)
+    print("route to host B seen" if time.monotonic() < deadline else "deadline", flush=True)
     time.sleep(2.0)  # and matched by the nodes as well (volatile: none may be lost)
     for i in range(80):
         stamp = to_stamp(1_700_000_000_000_000_000 + i * 33_333_333)
@@ -138,6 +144,7 @@ def test_bodies_come_from_the_other_host(tmp_path: Path, discovery: str) -> None
                     (("headset side", headset_side), ("generator", generator),
                      ("headset", headset))}  # fmt: skip
     assert server.returncode == 0, (out, logs)
+    assert "route to host B seen" in logs["headset"], logs
     # the imputation's windows of 40 samples every 20 are [20, 40, 40, 40] for the 80 poses; the
     # probe stops at its third, or sees only the last three if its reader matched late
     line = next(line for line in out.splitlines() if line.startswith("windows"))
