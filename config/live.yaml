@@ -11,6 +11,12 @@ imputation:
     # against 5.9 / 5.5 / 4.9 with 10 (later frames alike, 3.7; walking starts worst, 10.3
     # against 6.4); `python -m dsposer_ros.evaluation.take_start`, docs/benchmarks/take_start.json.
     min_frames: 1
+    # Working through a backlog (a burst of held-back input), the windows a newer one supersedes
+    # at once are left out (at most 10 in a row; the body generator keeps only the newest
+    # window anyway): frames 0.25 s further behind than usual while the stamps come over twice
+    # as fast as real time (inference/catch_up.py). Ordinary detection lag, a bag played as fast
+    # as possible or slowly, and a hand stall's deadline leave every window in.
+    catch_up_lag_s: 0.25
 body_generator:
   ros__parameters:
     # Head poses between two model frames (60 / 90 Hz heads) get the newest body carried with the

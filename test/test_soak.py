@@ -31,6 +31,14 @@ def test_an_hour_keeps_the_asked_spacing_and_meets_each_kind_several_times() -> 
     assert min(counts.values()) >= 6
 
 
+def test_a_chosen_set_of_kinds_comes_in_turn_and_an_unknown_one_is_refused() -> None:
+    faults = sf.fault_schedule(4 * 60, fault_every_s=20, kinds=("burst", "kill_imputation"))
+    assert [f.kind for f in faults][:4] == ["burst", "kill_imputation"] * 2
+    assert len(faults) == 11
+    with pytest.raises(ValueError, match="bursts"):
+        sf.fault_schedule(4 * 60, fault_every_s=20, kinds=("bursts",))
+
+
 def test_a_run_shorter_than_warm_up_and_tail_has_no_faults() -> None:
     assert sf.fault_schedule(30, fault_every_s=60) == []
 

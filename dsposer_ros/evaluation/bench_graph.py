@@ -9,9 +9,9 @@ mode (config/live.yaml: a window per model frame), each node its own process, as
 starts them. This process listens to /clock, /hmd/pose and /body/pose and measures,
 for every body, the time from the moment the bag clock reached its head pose's stamp to its
 arrival here (steady clock); whether a body came for every head pose; the CPU each node used
-(/proc, user + system) over the replay; the drops the nodes count on /diagnostics. Prints a
-summary and a JSON line last, and writes the JSON to --out. Targets (issue 11): a body for every
-head pose at 60 Hz, p95 <= 50 ms, p99 <= 80 ms; the whole graph under 1.5 cores at 30 Hz.
+(/proc, user + system) over the replay; the drops and skips the nodes count on /diagnostics.
+Prints a summary and a JSON line last, and writes the JSON to --out. Targets (issue 11): a body
+for every head pose at 60 Hz, p95 <= 50 ms, p99 <= 80 ms; the whole graph under 1.5 cores at 30 Hz.
 """
 
 from __future__ import annotations
@@ -309,6 +309,10 @@ def bench_rate(bag: Path, head_hz: float, out_dir: Path, mode: str = "simulated_
         name: {k: v for k, v in values.items() if k.startswith(("dropped", "drop"))}
         for name, values in watch.status.items()
     }
+    skips = {  # by design (decimation, windows superseded while catching up)
+        name: {k: v for k, v in values.items() if k.startswith("skipped")}
+        for name, values in watch.status.items()
+    }
     return {
         "mode": mode,
         "one_process": one_process,
@@ -342,6 +346,7 @@ def bench_rate(bag: Path, head_hz: float, out_dir: Path, mode: str = "simulated_
         "cpu_cores_graph": round(sum(cpu.values()), 3),
         "replay_wall_s": round(wall, 2),
         "drops": {k: v for k, v in drops.items() if v},
+        "skips": {k: v for k, v in skips.items() if v},
         # each node's own figures at the end (its /diagnostics: the last seconds of the replay),
         # to see which stage the latency accrues in
         "node_latency_ms": {

@@ -1,7 +1,7 @@
 """Soak of the live graph: an hour at 60 Hz with malformed input mixed in (a benchmark, not a test).
 
     python -m dsposer_ros.evaluation.soak [--minutes 60] [--head-hz 60] [--fault-every 60]
-        [--out out/soak]            (also `dsposer soak`)
+        [--faults burst,kill_imputation] [--out out/soak]            (also `dsposer soak`)
 
 Starts the live graph as `dsposer up --params-file config/live.yaml` would (hand_detection in
 simulated_fov mode: ground-truth hands gated by the headset's field of view; each node its own
@@ -11,17 +11,18 @@ poses at --head-hz and its hands at 30 Hz, the recording looped, stamps always i
 short, so that --minutes 5 meets every kind once) it injects: NaN poses, zero quaternions, a burst
 (200 head periods held back, then sent at once), time jumps (10 s forward, 10 s back), the hands
 stopping for 5 s, and a SIGKILL of each node, started again as `dsposer up` starts it (with
---standby: its standby takes over, as `dsposer up --respawn --standby`).
+--standby: its standby takes over, as `dsposer up --respawn --standby`). --faults keeps to the
+kinds named (a failing one, again and again).
 
 Per fault: recovery, from the end of the fault (a kill: the restarted node's /hmd/pose
 subscription discovered) until the bodies on /body/pose answer the head poses published since,
 steadily (soak_faults.recovery_s), in seconds and windows (40 model frames at 30 fps); for a
 kill also `outage_s`, from the kill itself (the new process's start included: reported, not
 judged). Per node:
-PID(s), RSS (VmRSS) after the warm-up, at the end and the max, deaths nobody asked for, drops by
-reason from /diagnostics (those of killed processes added), internal errors. Fails (exit 1) if a
-node died on its own or is not running at the end, a recovery took longer than one window or
-never came, RSS grew by more than 20 % + 20 MB, or a node reported internal errors. Prints
+PID(s), RSS (VmRSS) after the warm-up, at the end and the max, deaths nobody asked for, drops
+and skips by reason from /diagnostics (those of killed processes added), internal errors. Fails
+(exit 1) if a node died on its own or is not running at the end, a recovery took longer than one
+window or never came, RSS grew by more than 20 % + 20 MB, or a node reported internal errors. Prints
 progress, a summary and a JSON line last, and writes the JSON to --out/soak.json.
 """
 
@@ -121,7 +122,7 @@ class Soak:
 
     def _loop(self) -> None:
         a, watch = self.args, self.watch
-        schedule = sf.fault_schedule(a.minutes * 60, a.fault_every)
+        schedule = sf.fault_schedule(a.minutes * 60, a.fault_every, kinds=a.faults)
         plan = ", ".join(f"{f.kind}@{f.at_s:.0f}s" for f in schedule)
         say(f"{len(schedule)} faults planned: {plan}")
         period = 1.0 / a.head_hz
@@ -324,7 +325,7 @@ class Soak:
                 k.setdefault("outage_s", []).append(f.get("outage_s"))
         answered = {s for s, _ in bodies}
         problems = sf.verdict(self.faults, nodes)
-        missing = sorted(set(sf.KINDS) - set(by_kind))
+        missing = sorted(set(a.faults) - set(by_kind))
         if missing:
             problems.append(f"fault kinds never injected: {', '.join(missing)}")
         return {
@@ -345,7 +346,7 @@ class Soak:
 
 
 def _is_drop(key: str) -> bool:
-    return key.startswith("dropped: ")
+    return key.startswith(("dropped: ", "skipped: "))
 
 
 def summary(report: dict[str, Any]) -> list[str]:
@@ -377,6 +378,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--fault-every", type=float, default=60.0,
                    help=f"seconds between faults (>= {sf.MIN_SPACING_S:g}; closer in a short "
                         "run, so that every kind comes once)")  # fmt: skip
+    p.add_argument("--faults", type=lambda v: tuple(v.split(",")), default=sf.KINDS,
+                   help="only these kinds, in turn (comma-separated; default: all: "
+                        f"{','.join(sf.KINDS)})")  # fmt: skip
     p.add_argument("--bag", type=Path, default=None, help=f"default: the bundled {DEFAULT_BAG}")
     p.add_argument("--domain", type=int, default=200 + os.getpid() % 30,
                    help="ROS domain of the soak's graph (its own: faults stay out of any other "
@@ -386,6 +390,10 @@ def main(argv: list[str] | None = None) -> int:
                         "`dsposer up --respawn --standby` (default: started again after the kill)")
     p.add_argument("--out", type=Path, default=Path("out/soak"))
     args = p.parse_args(argv)
+    try:
+        sf.fault_schedule(60, 60, kinds=args.faults)
+    except ValueError as err:
+        p.error(str(err))
     args.bag = args.bag or find_resource(DEFAULT_BAG)
     args.out.mkdir(parents=True, exist_ok=True)
     from dsposer_ros.dds import apply_dds_environment

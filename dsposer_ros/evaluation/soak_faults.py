@@ -52,17 +52,24 @@ class Fault:
 
 
 def fault_schedule(
-    duration_s: float, fault_every_s: float, warmup_s: float = WARMUP_S, tail_s: float = TAIL_S
+    duration_s: float,
+    fault_every_s: float,
+    warmup_s: float = WARMUP_S,
+    tail_s: float = TAIL_S,
+    kinds: Sequence[str] = KINDS,
 ) -> list[Fault]:
     """Faults every `fault_every_s` (at least MIN_SPACING_S) between the warm-up and the tail,
     the kinds in turn; closer together (down to MIN_SPACING_S) where the run is too short for one
     of each kind at that spacing."""
+    unknown = sorted(set(kinds) - set(KINDS))
+    if unknown or not kinds:
+        raise ValueError(f"fault kinds {unknown or '(none)'}: choose from {', '.join(KINDS)}")
     span = duration_s - warmup_s - tail_s
     if span < 0:
         return []
-    spacing = max(min(fault_every_s, span / len(KINDS)), MIN_SPACING_S)
+    spacing = max(min(fault_every_s, span / len(kinds)), MIN_SPACING_S)
     count = int(span / spacing + 1e-9) + 1  # the last one at the tail's start at the latest
-    return [Fault(KINDS[i % len(KINDS)], warmup_s + i * spacing) for i in range(count)]
+    return [Fault(kinds[i % len(kinds)], warmup_s + i * spacing) for i in range(count)]
 
 
 def recovery_s(

@@ -369,6 +369,10 @@ class SlidingWindow:
     def due(self) -> bool:
         return len(self._frames) >= self.min_frames and self._since_last >= self.stride
 
+    def restart_stride(self) -> None:
+        """A due window left out: the next one is due a stride later, as after one published."""
+        self._since_last = 0
+
     def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """stamps (T,) ns, head (T, 18), hands (T, 2, D), visible (T, 2); restarts the stride."""
         self._since_last = 0

@@ -4,8 +4,10 @@ Subscribes /hmd/pose (geometry_msgs/PoseStamped) and /hands/observations
 (dsposer_msgs/HandObservations), assembles frames at the model's frame rate, keeps a sliding window
 of T_w frames and, every T_s frames, runs the MAE ensemble (onnxruntime) and publishes
 /hands/imputed (dsposer_msgs/ImputedHandTrajectory: mean, aleatoric and epistemic variance,
-observed mask) plus /hands/imputed/markers for RViz / Foxglove. A lifecycle node: the model is
-loaded in on_configure; bad input is dropped and reported, never fatal.
+observed mask) plus /hands/imputed/markers for RViz / Foxglove. With `catch_up_lag_s` (live)
+windows a newer one supersedes at once are left out while it works through a backlog
+(inference/catch_up.py). A lifecycle node: the model is loaded in on_configure; bad input is
+dropped and reported, never fatal.
 """
 
 from __future__ import annotations
@@ -20,7 +22,14 @@ from rclpy.lifecycle import LifecycleState, TransitionCallbackReturn
 from visualization_msgs.msg import MarkerArray
 
 from dsposer_ros.errors import DsposerError, InvalidInputError
-from dsposer_ros.inference.frame_sync import FrameAssembler, Reset, SlidingWindow, StreamEvents
+from dsposer_ros.inference.catch_up import CatchUp
+from dsposer_ros.inference.frame_sync import (
+    Frame,
+    FrameAssembler,
+    Reset,
+    SlidingWindow,
+    StreamEvents,
+)
 from dsposer_ros.inference.imputer import HandTrajectoryImputer
 from dsposer_ros.resources import find_resource
 from dsposer_ros.ros.conversions import (
@@ -88,6 +97,16 @@ class ImputationNode(AutostartLifecycleNode):
             "where the model has a fitted blend (inference/interpolation_blend.py); false: the "
             "network alone.",
         )  # fmt: skip
+        self.catch_up_lag_s = declare(
+            self, "catch_up_lag_s", 0.0,
+            "Live: while working through a backlog (a burst), a due window whose frame is this "
+            "much further behind than frames usually are is left out, a newer one follows at "
+            "once (inference/catch_up.py; counted as a skip); 0: every due window is computed.",
+            min_value=0.0,
+        )  # fmt: skip
+        self.catch_up_max_skip = declare(
+            self, "catch_up_max_skip", 10, "Windows left out in a row at most.", min_value=1
+        )
         self.threads = declare(self, "threads", 2, "onnxruntime intra-op threads.", min_value=1)
         self.execution_provider = declare(
             self, "execution_provider", "cpu",
@@ -131,6 +150,7 @@ class ImputationNode(AutostartLifecycleNode):
         self.sliding = SlidingWindow(
             length, self.stride, self.imputer.hand_dimensions, min(self.min_frames, length)
         )
+        self.catch_up = CatchUp(self.catch_up_lag_s, self.catch_up_max_skip)
         reliable = chain_qos()
         self.trajectory_pub = self.create_lifecycle_publisher(
             ImputedHandTrajectory, self.output_topic, reliable
@@ -200,7 +220,7 @@ class ImputationNode(AutostartLifecycleNode):
             self.diagnostics.drop(reason)
         for reason in events.skipped:
             self.diagnostics.skip(reason)
-        for event in events.ordered:
+        for i, event in enumerate(events.ordered):
             if isinstance(event, Reset):
                 self.diagnostics.warn("window reset", f"window reset: {event.reason}")
                 self.diagnostics.count("resets")
@@ -210,8 +230,15 @@ class ImputationNode(AutostartLifecycleNode):
             self.sliding.push(event)
             self._report_fill()
             self.diagnostics.count("frames")
-            if self.sliding.due():
-                self._impute_and_publish()
+            if not self.sliding.due():
+                continue
+            later = events.ordered[i + 1] if i + 1 < len(events.ordered) else None
+            superseded = isinstance(later, Frame)
+            if self.catch_up.skip(event.stamp_ns, self.assembler.clock(), superseded):
+                self.sliding.restart_stride()
+                self.diagnostics.skip("window superseded while catching up")
+                continue
+            self._impute_and_publish()
 
     def _report_fill(self) -> None:
         self.diagnostics.set_value("window fill", f"{len(self.sliding)}/{self.sliding.length}")

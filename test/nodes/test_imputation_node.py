@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import os
 from pathlib import Path
 
@@ -201,3 +202,50 @@ def test_the_interpolation_blend_is_a_parameter(tmp_path, rclpy_context, model_d
     obs = on["observed"]
     np.testing.assert_allclose(on["mean"][obs], off["mean"][obs], atol=1e-6)
     assert np.abs(on["mean"][~obs] - off["mean"][~obs]).max() > 1e-3
+
+
+def test_live_windows_superseded_in_a_burst_are_left_out(tmp_path, rclpy_context, model_dir):
+    """Live settings (a window per frame, config/live.yaml's catch-up): held-back input sent at
+    once is worked through without a window for every frame of it, counted as skips; the
+    frames before it and those after it (once caught up) each get their window, and never
+    more than 10 in a row are left out."""
+    probe = Probe(rclpy_context)
+    heads = probe.publisher(PoseStamped, "/hmd/pose")
+    hands = probe.publisher(HandObservations, "/hands/observations")
+    out = probe.collect(ImputedHandTrajectory, "/hands/imputed")
+    diags = probe.collect(DiagnosticArray, "/diagnostics")
+
+    def send(i: int) -> None:
+        heads.publish(head_msg(i))
+        hands.publish(hands_msg(i, (i % 10 < 3, i % 7 == 0)))
+
+    def ends() -> set[int]:
+        return {(int(m.stamps[-1].sec) * 10**9 + m.stamps[-1].nanosec - BASE_NS) // PERIOD_NS
+                for m in out}  # fmt: skip
+
+    params = {"model_dir": str(model_dir), "stride": 1, "min_frames": 1, "catch_up_lag_s": 0.25}
+    with ProcessGraph(tmp_path / "logs") as graph:
+        node = graph.start("imputation", params)
+        assert probe.wait_for_subscribers(), node.log()
+        for i in range(45):  # live, 30 Hz
+            send(i)
+            probe.spin_for(PERIOD_NS / 1e9)
+        assert probe.spin_until(lambda: 44 in ends(), 10), node.log()
+        probe.spin_for(1.5)  # held back ...
+        for i in range(45, 90):  # ... then all at once
+            send(i)
+        for i in range(90, 120):
+            send(i)
+            probe.spin_for(PERIOD_NS / 1e9)
+        assert probe.spin_until(lambda: 119 in ends(), 10), node.log()
+        probe.spin_for(1.2)  # the next /diagnostics
+        assert node.popen.poll() is None, node.log()
+    skipped = int(values(diagnostics_of(diags, "/imputation")[-1]).get(
+        "skipped: window superseded while catching up", "0"))  # fmt: skip
+    published = ends()
+    assert set(range(45)) <= published  # live: a window for every frame
+    assert set(range(105, 120)) <= published  # caught up
+    in_order = sorted(published)
+    assert max(b - a for a, b in itertools.pairwise(in_order)) <= 11  # max_skip 10
+    assert skipped >= 30 and len(published & set(range(45, 90))) <= 10
+    assert "Traceback" not in node.log()
