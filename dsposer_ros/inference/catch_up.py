@@ -6,14 +6,15 @@ window but the newest is computed for nothing, and the frames published after th
 for that work (`dsposer soak`: ~0.4 core-seconds per 200-pose burst at 60 Hz, on 2 cores shared
 with the generator). A node cannot see the messages still queued in its readers, so the backlog
 is read from the released frames themselves: a frame is *behind* when its stamp is older,
-relative to the steady clock, than the frames of the last few seconds were at their release,
+relative to the steady clock, than the frames of the last 30 s were at their release,
 and the node is *catching up* when recent frames' stamps advance much faster than steady time.
 
 Both must hold (or a newer frame came with this one), so none of these leaves a window out:
 - ordinary hand-detection lag (the frames are not behind by `lag_s`);
 - a bag played as fast as possible (its stamps run ahead of the clock: never behind);
 - a bag played slowly, or frames released by the hand-stall deadline (the stamps advance at
-  real speed or slower: no catching up).
+  real speed or slower: no catching up; of the frames one deadline releases together, the
+  newest gets its window).
 At most `max_skip` windows in a row are left out, so a sustained overload still publishes
 every (max_skip + 1)-th frame's window. No rclpy; steady time and stamps in ns.
 """

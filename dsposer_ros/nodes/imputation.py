@@ -101,7 +101,8 @@ class ImputationNode(AutostartLifecycleNode):
             self, "catch_up_lag_s", 0.0,
             "Live: while working through a backlog (a burst), a due window whose frame is this "
             "much further behind than frames usually are is left out, a newer one follows at "
-            "once (inference/catch_up.py; counted as a skip); 0: every due window is computed.",
+            "once (inference/catch_up.py; counted as a skip); 0: every due window is computed. "
+            "Stride 1 only.",
             min_value=0.0,
         )  # fmt: skip
         self.catch_up_max_skip = declare(
@@ -150,7 +151,12 @@ class ImputationNode(AutostartLifecycleNode):
         self.sliding = SlidingWindow(
             length, self.stride, self.imputer.hand_dimensions, min(self.min_frames, length)
         )
-        self.catch_up = CatchUp(self.catch_up_lag_s, self.catch_up_max_skip)
+        lag_s = self.catch_up_lag_s
+        if lag_s > 0 and self.stride > 1:
+            # A window left out at stride T_s > 1 is not superseded at once, but T_s frames later.
+            self.get_logger().warning(f"catch_up_lag_s is for stride 1; off at {self.stride}")
+            lag_s = 0.0
+        self.catch_up = CatchUp(lag_s, self.catch_up_max_skip)
         reliable = chain_qos()
         self.trajectory_pub = self.create_lifecycle_publisher(
             ImputedHandTrajectory, self.output_topic, reliable

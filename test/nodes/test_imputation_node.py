@@ -13,7 +13,7 @@ from dsposer_msgs.msg import HandObservation, HandObservations, ImputedHandTraje
 from geometry_msgs.msg import PoseStamped
 from helpers.ros_probe import Probe, diagnostics_of, level, stamped, values
 
-from dsposer_ros.launching import ProcessGraph
+from dsposer_ros.launching import ProcessGraph, wait_until
 from dsposer_ros.resources import find_resource
 from dsposer_ros.ros.conversions import hand_observation, imputed_trajectory_to_numpy, numpy_to_pose
 
@@ -249,3 +249,12 @@ def test_live_windows_superseded_in_a_burst_are_left_out(tmp_path, rclpy_context
     assert max(b - a for a, b in itertools.pairwise(in_order)) <= 11  # max_skip 10
     assert skipped >= 30 and len(published & set(range(45, 90))) <= 10
     assert "Traceback" not in node.log()
+
+
+def test_catch_up_is_off_at_a_stride_above_one(tmp_path, rclpy_context, model_dir) -> None:
+    """A window left out at T_s = 20 would be answered only 20 frames later: the node says so
+    and computes every due window."""
+    with ProcessGraph(tmp_path / "logs") as graph:
+        node = graph.start("imputation", {"model_dir": str(model_dir), "catch_up_lag_s": 0.25})
+        assert wait_until(lambda: "active" in node.log(), 20), node.log()
+    assert "catch_up_lag_s is for stride 1; off at 20" in node.log()
