@@ -22,6 +22,8 @@ DELEGATED = {
                          "evaluate imputation per subset and visibility regime"),
     "fit-imputer-blend": ("dsposer_ros.evaluation.blend_fit",
                           "fit the imputer's blend with interpolation on the validation split"),
+    "fit-imputer-head-blend": ("dsposer_ros.evaluation.head_blend_fit",
+                               "fit the imputer's opt-in blend with the head-only regressor"),
     "train-head-regressor": ("dsposer_ros.training.head_regressor",
                              "train the head-only hand regressor (an evaluation baseline)"),
     "bench-imputer": ("dsposer_ros.evaluation.bench_imputer", "time the imputer in onnxruntime"),

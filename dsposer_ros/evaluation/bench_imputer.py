@@ -52,8 +52,12 @@ def bench(imp: HandTrajectoryImputer, runs: int, warmup: int) -> dict[str, dict[
     head, hands, vis = synthetic_window(imp)
     feed, _ = imp.model_feed(head[None], hands[None], vis[None])
     res = {}
-    for name, fn in (("onnx_session", lambda: imp.session.run(None, feed)),
-                     ("impute", lambda: imp.impute(head, hands, vis))):
+    cases = [("onnx_session", lambda: imp.session.run(None, feed)),
+             ("impute", lambda: imp.impute(head, hands, vis))]
+    if imp.head_blend is not None:  # what the opt-in blend costs (the left hand is never seen)
+        cases.append(("impute_without_head_blend",
+                      lambda: imp.impute(head, hands, vis, head_blend=False)))
+    for name, fn in cases:
         for _ in range(warmup):
             fn()
         times = []
@@ -72,14 +76,17 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--runs", type=int, default=500)
     p.add_argument("--warmup", type=int, default=50)
     p.add_argument("--out", type=Path, default=Path("bench_imputer.json"))
+    p.add_argument("--head-blend", action="store_true",
+                   help="with the model's head-regressor blend (opt-in)")
     args = p.parse_args(argv)
-    imp = HandTrajectoryImputer.from_directory(args.model, threads=args.threads)
+    imp = HandTrajectoryImputer.from_directory(args.model, threads=args.threads,
+                                               head_blend=args.head_blend)
     res = bench(imp, args.runs, args.warmup)
     report = {"model": str(args.model), "threads": args.threads, "window": imp.window,
               "ensemble_size": imp.ensemble_size, "cpu": platform.processor() or platform.machine(),
               "cpu_count": os.cpu_count(), "load_avg_1min": os.getloadavg()[0], **res}
-    for name in ("onnx_session", "impute"):
-        r = res[name]
+    report["head_regressor_blend"] = imp.head_blend is not None
+    for name, r in res.items():
         print(f"{name:>13}: p50 {r['p50_ms']:.2f} ms  p99 {r['p99_ms']:.2f} ms  "
               f"mean {r['mean_ms']:.2f} ms over {r['runs']} runs")
     args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -13,7 +13,9 @@ the head-relative mean and the head-only regressor (a learned model without hand
 for the invisible frames next to an observation (at most NEAR_FRAMES away) for the model and
 interpolation; the observed-frame error (median, p99, max); +-1 / 2 sigma coverage of the total
 variance on invisible position coordinates (with the variance scale in use). Where the model has
-an interpolation blend, `model` is what it publishes and `model_without_blend` the network alone.
+an interpolation blend, `model` is what it publishes and `model_without_blend` the network alone;
+where it has a head-regressor blend, `model_without_head_blend` is it with the interpolation
+blend only.
 """
 
 from __future__ import annotations
@@ -49,12 +51,14 @@ class EvalWindows:
     head: np.ndarray  # (N, T, 18)
     hands: np.ndarray  # (N, T, 2, D)
     head_pose: np.ndarray  # (N, T, 7) position + quaternion xyzw
+    take: np.ndarray | None = None  # (N,) take names where known (dataset-N_...)
 
     def __len__(self) -> int:
         return int(self.head.shape[0])
 
     def select(self, idx: np.ndarray) -> EvalWindows:
-        return EvalWindows(self.head[idx], self.hands[idx], self.head_pose[idx])
+        take = None if self.take is None else self.take[idx]
+        return EvalWindows(self.head[idx], self.hands[idx], self.head_pose[idx], take)
 
 
 def windows_from_features(head: np.ndarray, hands: np.ndarray) -> EvalWindows:
@@ -88,10 +92,11 @@ def run_imputer(
     vis: np.ndarray,
     batch: int = 256,
     blend: bool = True,
+    head_blend: bool = True,
 ) -> ImputedHands:
     parts = [
         imp.impute_batch(head[i : i + batch], hands[i : i + batch], vis[i : i + batch],
-                         blend=blend)
+                         blend=blend, head_blend=head_blend)
         for i in range(0, head.shape[0], batch)
     ]
     return ImputedHands(
@@ -153,9 +158,13 @@ def evaluate_cell(
     errs = {k: position_error_cm(p, truth) for k, p in preds.items()}
     near_methods = ["model", "linear_interpolation"]
     if getattr(imp, "blend", None) is not None:  # what the blend adds (interpolation_blend)
-        raw = run_imputer(imp, w.head, w.hands, vis, blend=False)
+        raw = run_imputer(imp, w.head, w.hands, vis, blend=False, head_blend=False)
         errs["model_without_blend"] = position_error_cm(raw.mean[..., POS], truth)
         near_methods.append("model_without_blend")
+    if getattr(imp, "head_blend", None) is not None:  # what the head-regressor blend adds
+        mid = run_imputer(imp, w.head, w.hands, vis, head_blend=False)
+        errs["model_without_head_blend"] = position_error_cm(mid.mean[..., POS], truth)
+        near_methods.append("model_without_head_blend")
     obs_err = errs["model"][vis]
     trivial = min(_mean(errs[k][inv]) for k in BASELINES)
     best = min(_mean(e[inv]) for k, e in errs.items() if not k.startswith("model"))

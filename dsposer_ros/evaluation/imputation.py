@@ -147,10 +147,11 @@ def load_subset(name: str, imp: HandTrajectoryImputer, args: argparse.Namespace
     split, _, dataset = name.partition("-")
     w = load_windows(split, window=imp.window, stride=args.stride,
                      hand_repr=imp.hand_representation, cache_dir=args.cache_dir)
+    take = np.asarray(w.take).astype(str)
     out = EvalWindows(np.asarray(w.head, np.float64), np.asarray(w.hands, np.float64),
-                      np.asarray(w.head_pose, np.float64))
+                      np.asarray(w.head_pose, np.float64), take)
     if dataset:
-        out = out.select(np.char.startswith(np.asarray(w.take).astype(str), dataset + "_"))
+        out = out.select(np.char.startswith(take, dataset + "_"))
     if args.max_windows and len(out) > args.max_windows:
         sel = np.sort(np.random.default_rng(0).choice(len(out), args.max_windows, replace=False))
         out = out.select(sel)
@@ -216,6 +217,7 @@ def evaluate(imp: HandTrajectoryImputer, args: argparse.Namespace) -> dict:
         **headline, "variance_scale": scale, "variance_scale_source": scale_info,
         "head_relative_offsets_m": base.head_relative_offsets.tolist(),
         "head_only_regressor": str(args.head_regressor) if head_only else None,
+        "head_regressor_blend": imp.head_blend is not None,
         "cells": cells,
     }
     args.out.mkdir(parents=True, exist_ok=True)
@@ -230,14 +232,17 @@ def _f(x: float, pct: bool = False) -> str:
 
 
 def cells_markdown(cells: list[dict]) -> list[str]:
-    blended = any("model_without_blend" in c["invisible_cm"] for c in cells)
-    extra = " w/o blend |" if blended else ""
-    lines = ["| subset | regime | visible | model |" + extra + " linear | hold | head-rel. | "
+    # the blends' columns, where the model has them: the network alone, without the head blend
+    extras = [(k, label) for k, label in (("model_without_blend", "w/o blend"),
+                                          ("model_without_head_blend", "w/o head blend"))
+              if any(k in c["invisible_cm"] for c in cells)]
+    head = "".join(f" {label} |" for _, label in extras)
+    lines = ["| subset | regime | visible | model |" + head + " linear | hold | head-rel. | "
              "head-only | model / best | near obs.: model / linear | observed p50 / p99 / max "
-             "| ±1σ | ±2σ |", "|---|---|---|---|" + "---|" * (10 if blended else 9)]
+             "| ±1σ | ±2σ |", "|---|---|---|---|" + "---|" * (9 + len(extras))]
     for c in cells:
         e, n, o = c["invisible_cm"], c["near_observation_cm"], c["observed_cm"]
-        raw = (f" {_f(e.get('model_without_blend', float('nan')))} |" if blended else "")
+        raw = "".join(f" {_f(e.get(k, float('nan')))} |" for k, _ in extras)
         lines.append(
             f"| {c['subset']} | {c['regime']} | {_f(c['visible_share'], True)} | "
             f"**{_f(e['model'])}** |{raw} {_f(e['linear_interpolation'])} | "
@@ -256,7 +261,9 @@ def to_markdown(m: dict) -> str:
              "Hand position error (cm) on frames the hand was not seen, per subset and "
              "visibility regime. `head-only`: a learned regressor of the hands from the head "
              "window alone; `w/o blend`: the network without the interpolation blend (where "
-             "the model has one); `model / best`: the model's error over the best baseline's; "
+             "the model has one); `w/o head blend`: the model without the blend with the "
+             "head-only regressor (where it has one); `model / best`: the model's error over "
+             "the best baseline's; "
              "`near obs.`: invisible frames at most 3 frames from an observation; `observed`: "
              "error of the published mean on observed frames; ±kσ: coverage of the total variance "
              "(scaled) on invisible position coordinates.", "", *cells_markdown(m["cells"]), "",
@@ -298,9 +305,13 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--fit-scale-on", choices=["val"], default=None,
                    help="fit one variance scale on this split (never a test subset)")
     p.add_argument("--write-scale", action="store_true",
-                   help="store the fitted scale as variance_scale in the model's JSON")
+                   help="store the fitted scale as variance_scale in the model's JSON (with "
+                        "--head-blend: in its head_regressor_blend)")
+    p.add_argument("--head-blend", action="store_true",
+                   help="evaluate with the model's head-regressor blend (opt-in; "
+                        "inference/head_regressor_blend.py)")
     args = p.parse_args(argv)
-    imp = HandTrajectoryImputer.from_directory(args.model)
+    imp = HandTrajectoryImputer.from_directory(args.model, head_blend=args.head_blend)
     metrics = evaluate(imp, args)
     (args.out / "metrics.json").write_text(json.dumps(metrics, indent=1) + "\n")
     md = to_markdown(metrics)
@@ -309,8 +320,9 @@ def main(argv: list[str] | None = None) -> None:
     if args.write_scale and args.fit_scale_on:
         jp = args.model / "hand_imputer.json"
         meta = json.loads(jp.read_text())
-        meta["variance_scale"] = metrics["variance_scale"]
-        meta["variance_scale_source"] = metrics["variance_scale_source"]
+        target = meta["head_regressor_blend"] if args.head_blend else meta
+        target["variance_scale"] = metrics["variance_scale"]
+        target["variance_scale_source"] = metrics["variance_scale_source"]
         jp.write_text(json.dumps(meta, indent=1) + "\n")
         print(f"wrote variance_scale {metrics['variance_scale']:.4f} into {jp}")
 

@@ -1,4 +1,5 @@
-"""The head-only hand regressor (an evaluation baseline) in onnxruntime + numpy.
+"""The head-only hand regressor in onnxruntime + numpy: an evaluation baseline, and the second
+estimate of the imputer's head-regressor blend (inference.head_regressor_blend).
 
 reg = HeadOnlyRegressor.from_directory("models/hand_head_regressor")
 positions = reg.predict(head)  # head (B, T, 18) -> wrist positions (B, T, 2, 3), world, m
@@ -7,6 +8,7 @@ positions = reg.predict(head)  # head (B, T, 18) -> wrist positions (B, T, 2, 3)
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -18,33 +20,35 @@ from dsposer_ros.inference.hand_window import (
     decanonicalise_hands,
     prepare_model_inputs,
 )
+from dsposer_ros.inference.providers import create_session
 
 ONNX_NAME = "head_regressor.onnx"
 JSON_NAME = "head_regressor.json"
 
 
 class HeadOnlyRegressor:
-    def __init__(self, onnx_path: Path, meta: dict, threads: int = 2) -> None:
-        import onnxruntime as ort
-
+    def __init__(self, onnx_path: Path, meta: dict, threads: int = 2, provider: str = "cpu",
+                 on_note: Callable[[str], None] | None = None) -> None:
         try:
             self.window = int(meta["window"])
             self.norm = Normalisation.from_dict(meta["normalisation"])
             self.canon = CanonicalisationConfig(**meta["canonicalisation"])
         except (KeyError, TypeError, ValueError) as err:
             raise ModelError(f"{onnx_path.parent}: bad metadata ({err})") from err
-        opts = ort.SessionOptions()
-        opts.intra_op_num_threads = threads
-        self.session = ort.InferenceSession(
-            str(onnx_path), opts, providers=["CPUExecutionProvider"]
-        )
+        # it runs beside the imputer in the live node: workers sleep between windows
+        self.session = create_session(onnx_path, threads, provider, on_note, spinning=False)
 
     @classmethod
-    def from_directory(cls, path: str | Path, threads: int = 2) -> HeadOnlyRegressor:
+    def from_directory(cls, path: str | Path, threads: int = 2, provider: str = "cpu",
+                       on_note: Callable[[str], None] | None = None) -> HeadOnlyRegressor:
         path = Path(path)
         if not (path / ONNX_NAME).is_file() or not (path / JSON_NAME).is_file():
             raise ModelError(f"{path}: missing {ONNX_NAME} or {JSON_NAME}")
-        return cls(path / ONNX_NAME, json.loads((path / JSON_NAME).read_text()), threads)
+        try:
+            meta = json.loads((path / JSON_NAME).read_text())
+        except (OSError, json.JSONDecodeError) as err:
+            raise ModelError(f"{path / JSON_NAME}: cannot read metadata ({err})") from err
+        return cls(path / ONNX_NAME, meta, threads, provider, on_note)
 
     def predict(self, head: np.ndarray, batch: int = 1024) -> np.ndarray:
         """head (B, T, 18) world-frame features -> wrist positions (B, T, 2, 3), world frame."""

@@ -32,6 +32,7 @@ from dsposer_ros.inference.hand_window import (
     prepare_model_inputs,
     restore_outputs,
 )
+from dsposer_ros.inference.head_regressor_blend import HeadRegressorBlend
 from dsposer_ros.inference.interpolation_blend import InterpolationBlend
 from dsposer_ros.inference.providers import create_session
 
@@ -69,7 +70,7 @@ class HandTrajectoryImputer:
     """The M-member uncertainty-aware MAE as one onnxruntime session."""
 
     def __init__(self, onnx_path: Path, meta: dict, threads: int = 2, provider: str = "cpu",
-                 on_note: Callable[[str], None] | None = None) -> None:
+                 on_note: Callable[[str], None] | None = None, head_blend: bool = False) -> None:
         self.meta = meta
         try:
             self.window = int(meta["window"])
@@ -103,6 +104,11 @@ class HandTrajectoryImputer:
                 self.blend = InterpolationBlend.from_dict(meta["interpolation_blend"])
             except (KeyError, TypeError, ValueError) as err:
                 raise ModelError(f"{onnx_path.parent}: bad interpolation_blend ({err})") from err
+        # opt-in: it helps on motions like the training data and costs others (model card)
+        self.head_blend, self.head_regressor = (None, None)
+        if head_blend:
+            self.head_blend, self.head_regressor = self._load_head_blend(
+                onnx_path.parent, meta.get("head_regressor_blend"), threads, provider, on_note)
         if hand_dim(self.hand_representation) != self.hand_dimensions:
             raise ModelError(f"{onnx_path.parent}: {self.hand_representation} needs "
                              f"{hand_dim(self.hand_representation)} dims, metadata says "
@@ -112,6 +118,32 @@ class HandTrajectoryImputer:
         # between windows (measured in the live graph: see README, "Live latency")
         self.session = create_session(onnx_path, threads, provider, on_note, spinning=False)
         self._check_graph(onnx_path)
+
+    def _load_head_blend(self, model_dir: Path, spec: dict | None, threads: int, provider: str,
+                         on_note: Callable[[str], None] | None
+                         ) -> tuple[HeadRegressorBlend | None, object | None]:
+        """The head-regressor blend and its regressor (a directory named relative to this
+        model's); with it, the variance scale fitted for it where the metadata has one."""
+        if spec is None:
+            raise ModelError(f"{model_dir}: no head_regressor_blend in {JSON_NAME}; fit one with "
+                             "python -m dsposer_ros.evaluation.head_blend_fit --write")
+        from dsposer_ros.inference.head_regressor import HeadOnlyRegressor
+
+        try:
+            blend = HeadRegressorBlend.from_dict(spec)
+            where = (model_dir / str(spec["regressor"])).resolve()
+        except (KeyError, TypeError, ValueError) as err:
+            raise ModelError(f"{model_dir}: bad head_regressor_blend ({err})") from err
+        try:
+            regressor = HeadOnlyRegressor.from_directory(where, threads, provider, on_note)
+        except ModelError as err:
+            raise ModelError(f"{model_dir}: its head_regressor_blend needs the regressor at "
+                             f"{spec['regressor']!r} ({err})") from err
+        if regressor.window != self.window:
+            raise ModelError(f"{where}: regressor window {regressor.window}, imputer "
+                             f"{self.window}")
+        self.variance_scale = float(spec.get("variance_scale", self.variance_scale))
+        return blend, regressor
 
     def _check_graph(self, onnx_path: Path) -> None:
         inputs = {i.name: i.shape for i in self.session.get_inputs()}
@@ -144,9 +176,10 @@ class HandTrajectoryImputer:
 
     @classmethod
     def from_directory(cls, path: str | Path, threads: int = 2, verify_hash: bool = True,
-                       provider: str = "cpu", on_note: Callable[[str], None] | None = None
-                       ) -> HandTrajectoryImputer:
-        """Load DIR/hand_imputer.onnx + DIR/hand_imputer.json (written by export_imputer)."""
+                       provider: str = "cpu", on_note: Callable[[str], None] | None = None,
+                       head_blend: bool = False) -> HandTrajectoryImputer:
+        """Load DIR/hand_imputer.onnx + DIR/hand_imputer.json (written by export_imputer);
+        head_blend: also the head-regressor blend the JSON names (an error where it has none)."""
         path = Path(path)
         onnx_path, json_path = path / ONNX_NAME, path / JSON_NAME
         for f in (onnx_path, json_path):
@@ -161,7 +194,7 @@ class HandTrajectoryImputer:
             if digest != meta["onnx_sha256"]:
                 raise ModelError(f"{onnx_path}: sha256 does not match {json_path.name}; the "
                                  "two files come from different exports")
-        return cls(onnx_path, meta, threads, provider, on_note)
+        return cls(onnx_path, meta, threads, provider, on_note, head_blend)
 
     # -- inference -------------------------------------------------------------------------
 
@@ -206,10 +239,11 @@ class HandTrajectoryImputer:
         return mean.astype(np.float64), var.astype(np.float64)
 
     def impute_batch(self, head: np.ndarray | None, hands: np.ndarray, visible: np.ndarray,
-                     head_pose: np.ndarray | None = None, blend: bool = True) -> ImputedHands:
+                     head_pose: np.ndarray | None = None, blend: bool = True,
+                     head_blend: bool = True) -> ImputedHands:
         """Batched impute: head (B, T, 18) [or head_pose (B, T, 7)], hands (B, T, 2, D),
-        visible (B, T, 2) -> ImputedHands with (B, T, ...) arrays. blend=False publishes the
-        network's mean without the interpolation blend (for evaluation)."""
+        visible (B, T, 2) -> ImputedHands with (B, T, ...) arrays. blend=False leaves out the
+        interpolation blend, head_blend=False the head-regressor blend (where it was loaded)."""
         head = self._head_features(head, head_pose, batched=True)
         hands = np.asarray(hands, np.float64)
         visible = np.asarray(visible)
@@ -231,6 +265,8 @@ class HandTrajectoryImputer:
         mean, ale, epi = restore_outputs(member_mean, member_var, self.norm, frame)
         if prior is not None:  # on the raw variances, so the scale below leaves the mean alone
             mean = self.blend.apply(mean, prior, vis_in, ale + epi, hands)
+        if head_blend and self.head_blend is not None:
+            mean = self.head_blend.apply(mean, self.head_regressor.predict(head), vis_in)
         # one calibration factor (fitted on validation data, see evaluation.imputation) scales
         # both variance types, hence also their sum
         ale, epi = ale * self.variance_scale, epi * self.variance_scale
@@ -239,7 +275,8 @@ class HandTrajectoryImputer:
                             epistemic=epi[:, n_pad:], observed=visible.astype(bool).copy())
 
     def impute(self, head: np.ndarray | None, hands: np.ndarray, visible: np.ndarray,
-               head_pose: np.ndarray | None = None, blend: bool = True) -> ImputedHands:
+               head_pose: np.ndarray | None = None, blend: bool = True,
+               head_blend: bool = True) -> ImputedHands:
         """Impute both hands over one window (world frame in, world frame out).
 
         head: (T, 18) head features [6D rot, 6D rot velocity, position m, velocity m/frame] as
@@ -248,7 +285,8 @@ class HandTrajectoryImputer:
         built (the first frame then has zero velocity). Give exactly one of the two.
         hands: (T, 2, D) hand vectors in the world frame (values of invisible frames ignored);
         visible: (T, 2) bool. T <= window. blend: the interpolation blend where the model has one
-        (inference.interpolation_blend). Returns ImputedHands with (T, 2, D) arrays.
+        (inference.interpolation_blend); head_blend: the head-regressor blend where it was
+        loaded (inference.head_regressor_blend). Returns ImputedHands with (T, 2, D) arrays.
         """
         hands, visible = np.asarray(hands), np.asarray(visible)
         if hands.ndim != 3 or visible.ndim != 2:
@@ -256,7 +294,7 @@ class HandTrajectoryImputer:
                              f"{visible.shape} (use impute_batch for batches)")
         head_b = None if head is None else np.asarray(head)[None]
         pose_b = None if head_pose is None else np.asarray(head_pose)[None]
-        out = self.impute_batch(head_b, hands[None], visible[None], pose_b, blend)
+        out = self.impute_batch(head_b, hands[None], visible[None], pose_b, blend, head_blend)
         return ImputedHands(out.mean[0], out.aleatoric[0], out.epistemic[0], out.observed[0])
 
     @staticmethod

@@ -97,6 +97,13 @@ class ImputationNode(AutostartLifecycleNode):
             "where the model has a fitted blend (inference/interpolation_blend.py); false: the "
             "network alone.",
         )  # fmt: skip
+        self.head_regressor_blend = declare(
+            self, "head_regressor_blend", False,
+            "Blend hands not seen in the window with the head-only regressor the model names "
+            "(inference/head_regressor_blend.py): better on motions like the training data's "
+            "(Bandai dataset-2 at the 90-degree cone: 10.4 -> 8.7 cm), worse on others "
+            "(dataset-1: 24.7 -> 25.5 cm); see the model card.",
+        )  # fmt: skip
         self.catch_up_lag_s = declare(
             self, "catch_up_lag_s", 0.0,
             "Live: while working through a backlog (a burst), a due window whose frame is this "
@@ -128,7 +135,7 @@ class ImputationNode(AutostartLifecycleNode):
             path = Path(self.model_dir) if self.model_dir else find_resource(f"models/{self.model}")
             self.imputer = HandTrajectoryImputer.from_directory(
                 path, threads=self.threads, provider=self.execution_provider,
-                on_note=self._provider_note,
+                on_note=self._provider_note, head_blend=self.head_regressor_blend,
             )  # fmt: skip
         except DsposerError as err:
             self.diagnostics.error(f"cannot load the imputation model: {err}")
@@ -180,10 +187,12 @@ class ImputationNode(AutostartLifecycleNode):
         blend_note = ("none in this model" if blend is None else
                       f"on (strength {blend.strength:.3g})" if self.interpolation_blend else "off")
         self.diagnostics.set_value("interpolation blend", blend_note)
+        head_note = "on" if self.imputer.head_blend is not None else "off"
+        self.diagnostics.set_value("head-regressor blend", head_note)
         self.get_logger().info(
             f"model {path}: {self.imputer.ensemble_size} members, T_w={length}, "
             f"T_s={self.stride}, {self.imputer.hand_representation}, interpolation blend "
-            f"{blend_note}"
+            f"{blend_note}, head-regressor blend {head_note}"
         )
         return TransitionCallbackReturn.SUCCESS
 

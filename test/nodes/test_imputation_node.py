@@ -204,6 +204,33 @@ def test_the_interpolation_blend_is_a_parameter(tmp_path, rclpy_context, model_d
     assert np.abs(on["mean"][~obs] - off["mean"][~obs]).max() > 1e-3
 
 
+def test_the_head_regressor_blend_is_opt_in(tmp_path, rclpy_context, model_dir) -> None:
+    """Off by default; on, only the hand never seen in the window moves, and the log says so."""
+    if not (model_dir / "hand_imputer.json").read_text().count('"head_regressor_blend": {'):
+        pytest.skip(f"{model_dir} has no head-regressor blend")
+    probe = Probe(rclpy_context)
+    heads = probe.publisher(PoseStamped, "/hmd/pose")
+    hands = probe.publisher(HandObservations, "/hands/observations")
+    out = probe.collect(ImputedHandTrajectory, "/hands/imputed")
+    first: dict[bool, dict] = {}
+    for on in (False, True):
+        out.clear()
+        params = {"model_dir": str(model_dir)} | ({"head_regressor_blend": True} if on else {})
+        with ProcessGraph(tmp_path / f"logs_{on}") as graph:
+            node = graph.start("imputation", params)
+            assert probe.wait_for_subscribers(), node.log()
+            for i in range(30):
+                heads.publish(head_msg(i))
+                hands.publish(hands_msg(i, (i % 10 < 3, False)))  # the right hand never seen
+                probe.spin_for(0.005)
+            assert probe.spin_until(lambda: len(out) >= 1, 20), node.log()
+        assert f"head-regressor blend {'on' if on else 'off'}" in node.log()
+        first[on] = imputed_trajectory_to_numpy(out[0])
+    off, on_ = first[False], first[True]
+    np.testing.assert_allclose(on_["mean"][:, 0], off["mean"][:, 0], atol=1e-6)  # left: seen
+    assert np.abs(on_["mean"][:, 1, :3] - off["mean"][:, 1, :3]).max() > 1e-3
+
+
 def test_live_windows_superseded_in_a_burst_are_left_out(tmp_path, rclpy_context, model_dir):
     """Live settings (a window per frame, config/live.yaml's catch-up): held-back input sent at
     once is worked through without a window for every frame of it, counted as skips; the
@@ -247,7 +274,9 @@ def test_live_windows_superseded_in_a_burst_are_left_out(tmp_path, rclpy_context
     assert set(range(105, 120)) <= published  # caught up
     in_order = sorted(published)
     assert max(b - a for a, b in itertools.pairwise(in_order)) <= 11  # max_skip 10
-    assert skipped >= 30 and len(published & set(range(45, 90))) <= 10
+    # most of the burst is left out (every window: all 45); how many get a window depends on
+    # how fast the node drains it (10-15 of 45 seen on a loaded 2-core machine)
+    assert skipped >= 30 and len(published & set(range(45, 90))) <= 22
     assert "Traceback" not in node.log()
 
 
