@@ -17,8 +17,8 @@
     catch_up_max_skip: 10         # windows left out in a row at most while catching up
     interpolation_blend: true     # blend the network's mean with interpolation by their variances
                                   # (where the model has a fitted blend); false: the network alone
-    head_regressor_blend: false   # true: hands unseen in the window lean on the head-only regressor;
-                                  # better on motions like the training data, worse on others
+    head_regressor_blend: false   # true: hands unseen in the window lean on a head-only regressor;
+                                  # better on the Bandai test datasets, worse on held-out styles
                                   # (models/hand_imputer/model_card.md)
     threads: 2
     execution_provider: cpu       # cuda / tensorrt need onnxruntime-gpu; a missing one falls back to the CPU

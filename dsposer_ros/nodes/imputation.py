@@ -100,9 +100,9 @@ class ImputationNode(AutostartLifecycleNode):
         self.head_regressor_blend = declare(
             self, "head_regressor_blend", False,
             "Blend hands not seen in the window with the head-only regressor the model names "
-            "(inference/head_regressor_blend.py): better on motions like the training data's "
-            "(Bandai dataset-2 at the 90-degree cone: 10.4 -> 8.7 cm), worse on others "
-            "(dataset-1: 24.7 -> 25.5 cm); see the model card.",
+            "(inference/head_regressor_blend.py): better on the Bandai test datasets (90-degree "
+            "cone: 24.7 / 10.4 -> 22.7 / 9.2 cm), worse on held-out styles (13.6 -> 14.8 cm); "
+            "see the model card.",
         )  # fmt: skip
         self.catch_up_lag_s = declare(
             self, "catch_up_lag_s", 0.0,

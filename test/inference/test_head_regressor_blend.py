@@ -137,10 +137,12 @@ def test_missing_regressor_is_a_clear_model_error(committed: HandTrajectoryImput
                                                   tmp_path: Path) -> None:
     copy = tmp_path / "models" / "hand_imputer"
     shutil.copytree(MODELS / "hand_imputer", copy)
+    name = json.loads((copy / "hand_imputer.json").read_text())["head_regressor_blend"][
+        "regressor"].removeprefix("../")
     assert HandTrajectoryImputer.from_directory(copy).head_blend is None  # off: not needed
-    with pytest.raises(ModelError, match=r"needs the regressor at '\.\./hand_head_regressor'"):
+    with pytest.raises(ModelError, match=f"needs the regressor at '\\.\\./{name}'"):
         HandTrajectoryImputer.from_directory(copy, head_blend=True)
-    shutil.copytree(MODELS / "hand_head_regressor", tmp_path / "models" / "hand_head_regressor")
+    shutil.copytree(MODELS / name, tmp_path / "models" / name)
     assert HandTrajectoryImputer.from_directory(copy, head_blend=True).head_blend is not None
 
 
@@ -149,21 +151,22 @@ def test_fit_command_writes_a_blend_the_imputer_loads(committed: HandTrajectoryI
     from dsposer_ros.evaluation.head_blend_fit import main
 
     models = tmp_path / "models"
-    for name in ("hand_imputer", "hand_head_regressor"):
+    for name in ("hand_imputer", "hand_head_regressor_augmented"):
         shutil.copytree(MODELS / name, models / name)
     meta_path = models / "hand_imputer" / "hand_imputer.json"
     meta = json.loads(meta_path.read_text())
     meta.pop("head_regressor_blend")
     meta_path.write_text(json.dumps(meta))
     main(["--model", str(models / "hand_imputer"), "--regressor",
-          str(models / "hand_head_regressor"), "--data", "synthetic", "--synthetic-n", "48",
+          str(models / "hand_head_regressor_augmented"), "--data", "synthetic",
+          "--synthetic-n", "48",
           "--write"])
     report = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     written = json.loads(meta_path.read_text())
     assert written["head_regressor_blend_fit"]["kept"] == report["kept"]
     if report["kept"]:
         assert report["blend_cm"] < report["alone_cm"]
-        assert written["head_regressor_blend"]["regressor"] == "../hand_head_regressor"
+        assert written["head_regressor_blend"]["regressor"] == "../hand_head_regressor_augmented"
         imp = HandTrajectoryImputer.from_directory(models / "hand_imputer", head_blend=True)
         assert imp.head_blend is not None
     else:
