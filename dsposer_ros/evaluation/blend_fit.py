@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from dsposer_ros.evaluation.generalisation import REGIMES, regime_visibility, run_imputer
-from dsposer_ros.evaluation.imputation import load_subset
+from dsposer_ros.evaluation.imputation import add_window_arguments, load_subset
 from dsposer_ros.evaluation.metrics import position_error_cm
 from dsposer_ros.inference.hand_prior import hand_prior
 from dsposer_ros.inference.imputer import JSON_NAME, HandTrajectoryImputer
@@ -91,11 +91,7 @@ def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description="Fit the imputer's interpolation blend on val.")
     p.add_argument("--model", type=Path, default=Path("models/hand_imputer"))
     p.add_argument("--regimes", nargs="+", default=list(REGIMES), choices=REGIMES)
-    p.add_argument("--data", choices=["bandai", "synthetic"], default="bandai")
-    p.add_argument("--synthetic-n", type=int, default=256)
-    p.add_argument("--stride", type=int, default=20)
-    p.add_argument("--cache-dir", type=Path, default=None)
-    p.add_argument("--max-windows", type=int, default=0)
+    add_window_arguments(p)
     p.add_argument("--speed-edges", type=float, nargs="*", default=list(SPEED_EDGES_M),
                    help="hand speed bucket edges, m per frame (none: gap geometry only)")
     p.add_argument("--write", action="store_true", help="store the blend in the model's JSON")

@@ -1,7 +1,7 @@
 """Fit the imputer's head-regressor blend on the validation split (inference.head_regressor_blend).
 
     python -m dsposer_ros.evaluation.head_blend_fit --model models/hand_imputer \
-        --regressor models/hand_head_regressor --write
+        --regressor models/hand_head_regressor_augmented --write
 
 On the validation windows under every visibility regime of the evaluation (seed 1, as for the
 interpolation blend and the variance scale) it runs the imputer with its interpolation blend and
@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from dsposer_ros.evaluation.generalisation import REGIMES, regime_visibility, run_imputer
-from dsposer_ros.evaluation.imputation import load_subset
+from dsposer_ros.evaluation.imputation import add_window_arguments, load_subset
 from dsposer_ros.evaluation.metrics import position_error_cm
 from dsposer_ros.inference.head_regressor import HeadOnlyRegressor
 from dsposer_ros.inference.head_regressor_blend import (
@@ -144,13 +144,11 @@ def fit_head_blend(imp: HandTrajectoryImputer, regressor: HeadOnlyRegressor, val
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description="Fit the imputer's head-regressor blend on val.")
     p.add_argument("--model", type=Path, default=Path("models/hand_imputer"))
-    p.add_argument("--regressor", type=Path, default=Path("models/hand_head_regressor"))
+    p.add_argument("--regressor", type=Path,
+                   default=Path("models/hand_head_regressor_augmented"),
+                   help="the head-only regressor to blend with (its folder)")
     p.add_argument("--regimes", nargs="+", default=list(REGIMES), choices=REGIMES)
-    p.add_argument("--data", choices=["bandai", "synthetic"], default="bandai")
-    p.add_argument("--synthetic-n", type=int, default=256)
-    p.add_argument("--stride", type=int, default=20)
-    p.add_argument("--cache-dir", type=Path, default=None)
-    p.add_argument("--max-windows", type=int, default=0)
+    add_window_arguments(p)
     p.add_argument("--write", action="store_true", help="store the blend in the model's JSON")
     args = p.parse_args(argv)
     imp = HandTrajectoryImputer.from_directory(args.model)

@@ -133,6 +133,15 @@ def pick_figure_window(vis: np.ndarray, hand: int = 1) -> int:
     return int(ok[0]) if ok.size else int(np.argmin(np.abs(share - 0.3)))
 
 
+def add_window_arguments(p: argparse.ArgumentParser) -> None:
+    """The options load_subset reads (the data source and how windows are cut)."""
+    p.add_argument("--data", choices=["bandai", "synthetic"], default="bandai")
+    p.add_argument("--synthetic-n", type=int, default=256)
+    p.add_argument("--stride", type=int, default=20)
+    p.add_argument("--cache-dir", type=Path, default=None)
+    p.add_argument("--max-windows", type=int, default=0, help="subsample each subset (0 = all)")
+
+
 def load_subset(name: str, imp: HandTrajectoryImputer, args: argparse.Namespace
                 ) -> EvalWindows:
     """Windows of a subset (a split, or test-dataset-N: the test split of dataset N)."""
@@ -297,11 +306,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--head-regressor", type=Path, default=Path("models/hand_head_regressor"),
                    help="the head-only baseline's folder (skipped where it is missing)")
     p.add_argument("--out", type=Path, required=True)
-    p.add_argument("--data", choices=["bandai", "synthetic"], default="bandai")
-    p.add_argument("--synthetic-n", type=int, default=256)
-    p.add_argument("--stride", type=int, default=20)
-    p.add_argument("--cache-dir", type=Path, default=None)
-    p.add_argument("--max-windows", type=int, default=0, help="subsample each subset (0 = all)")
+    add_window_arguments(p)
     p.add_argument("--fit-scale-on", choices=["val"], default=None,
                    help="fit one variance scale on this split (never a test subset)")
     p.add_argument("--write-scale", action="store_true",
