@@ -104,7 +104,7 @@ class HandTrajectoryImputer:
                 self.blend = InterpolationBlend.from_dict(meta["interpolation_blend"])
             except (KeyError, TypeError, ValueError) as err:
                 raise ModelError(f"{onnx_path.parent}: bad interpolation_blend ({err})") from err
-        # opt-in: it helps on motions like the training data and costs others (model card)
+        # opt-in: better on the Bandai test datasets, worse on held-out styles (model card)
         self.head_blend, self.head_regressor = (None, None)
         if head_blend:
             self.head_blend, self.head_regressor = self._load_head_blend(
@@ -126,13 +126,14 @@ class HandTrajectoryImputer:
         model's); with it, the variance scale fitted for it where the metadata has one."""
         if spec is None:
             raise ModelError(f"{model_dir}: no head_regressor_blend in {JSON_NAME}; fit one with "
-                             "python -m dsposer_ros.evaluation.head_blend_fit --write")
+                             "dsposer fit-imputer-head-blend --write")
         from dsposer_ros.inference.head_regressor import HeadOnlyRegressor
 
         try:
             blend = HeadRegressorBlend.from_dict(spec)
             where = (model_dir / str(spec["regressor"])).resolve()
-        except (KeyError, TypeError, ValueError) as err:
+            scale = float(spec.get("variance_scale", self.variance_scale))
+        except (KeyError, TypeError, ValueError, AttributeError) as err:
             raise ModelError(f"{model_dir}: bad head_regressor_blend ({err})") from err
         try:
             regressor = HeadOnlyRegressor.from_directory(where, threads, provider, on_note)
@@ -142,7 +143,7 @@ class HandTrajectoryImputer:
         if regressor.window != self.window:
             raise ModelError(f"{where}: regressor window {regressor.window}, imputer "
                              f"{self.window}")
-        self.variance_scale = float(spec.get("variance_scale", self.variance_scale))
+        self.variance_scale = scale
         return blend, regressor
 
     def _check_graph(self, onnx_path: Path) -> None:

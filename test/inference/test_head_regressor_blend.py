@@ -171,3 +171,15 @@ def test_fit_command_writes_a_blend_the_imputer_loads(committed: HandTrajectoryI
         assert imp.head_blend is not None
     else:
         assert written["head_regressor_blend"] is None
+
+
+def test_a_bad_blend_in_the_metadata_is_a_model_error(committed: HandTrajectoryImputer,
+                                                      tmp_path: Path) -> None:
+    copy = tmp_path / "hand_imputer"
+    shutil.copytree(MODELS / "hand_imputer", copy)
+    meta = json.loads((copy / "hand_imputer.json").read_text())
+    for bad in ({**meta["head_regressor_blend"], "weights": [0.5, 0.5]},
+                {**meta["head_regressor_blend"], "variance_scale": "big"}, [1, 2]):
+        (copy / "hand_imputer.json").write_text(json.dumps({**meta, "head_regressor_blend": bad}))
+        with pytest.raises(ModelError, match="bad head_regressor_blend"):
+            HandTrajectoryImputer.from_directory(copy, head_blend=True)
