@@ -151,7 +151,9 @@ def load_models(args: Any) -> Models:
     generator = load_body_generator(args.generator, args.threads)
     same = Path(args.regressor).resolve() == Path(args.generator).resolve()
     regressor = generator if same else load_body_generator(args.regressor, args.threads)
-    imputer = HandTrajectoryImputer.from_directory(args.imputer, threads=args.threads)
+    imputer = HandTrajectoryImputer.from_directory(
+        args.imputer, threads=args.threads, head_blend=getattr(args, "imputer_head_blend", False)
+    )
     forward_axis = int(imputer.meta.get("forward_axis", 0))
     val = load_windows(
         "val", window=int(generator.window), stride=args.stride, cache_dir=args.cache_dir
@@ -216,6 +218,11 @@ def build_parser():
     )
     p.add_argument("--regressor", type=Path, default=Path("models/body_regressor"))
     p.add_argument("--imputer", type=Path, default=Path("models/hand_imputer"))
+    p.add_argument(
+        "--imputer-head-blend",
+        action="store_true",
+        help="the imputer with its opt-in head-regressor blend (inference/head_regressor_blend.py)",
+    )
     p.add_argument("--vqvae", type=Path, default=Path("models/body_vqvae"))
     p.add_argument(
         "--ablations",
