@@ -12,10 +12,10 @@ Each cell: invisible-frame position error (cm) of the model, linear interpolatio
 the head-relative mean and the head-only regressor (a learned model without hand input); the same
 for the invisible frames next to an observation (at most NEAR_FRAMES away) for the model and
 interpolation; the observed-frame error (median, p99, max); +-1 / 2 sigma coverage of the total
-variance on invisible position coordinates (with the variance scale in use). Where the model has
-an interpolation blend, `model` is what it publishes and `model_without_blend` the network alone;
-where it has a head-regressor blend, `model_without_head_blend` is it with the interpolation
-blend only.
+variance on invisible position coordinates (with the variance scale or calibration in use).
+Where the model has an interpolation blend, `model` is what it publishes and
+`model_without_blend` the network alone; where it has a head-regressor blend,
+`model_without_head_blend` is it with the interpolation blend only.
 """
 
 from __future__ import annotations
@@ -34,6 +34,11 @@ from dsposer_ros.inference.hand_prior import (
     interpolate_observations,
 )
 from dsposer_ros.inference.imputer import HandTrajectoryImputer, ImputedHands
+from dsposer_ros.inference.variance_calibration import (
+    VarianceCalibration,
+    position_variance_key,
+    scale_factor,
+)
 from dsposer_ros.signals.visibility_regimes import camera_mask, cone_mask, random_spans
 
 POS = slice(0, 3)
@@ -138,14 +143,17 @@ def _mean(x: np.ndarray) -> float:
 
 
 def coverage(
-    out: ImputedHands, truth: np.ndarray, where: np.ndarray, scale: float, k: float
+    out: ImputedHands, truth: np.ndarray, where: np.ndarray,
+    scale: float | VarianceCalibration, k: float
 ) -> float:
-    inside = np.abs(out.mean[..., POS] - truth) <= k * np.sqrt(scale * out.total[..., POS])
+    var = scale_factor(scale, out.total) * out.total[..., POS]
+    inside = np.abs(out.mean[..., POS] - truth) <= k * np.sqrt(var)
     return _mean(inside[where])
 
 
 def evaluate_cell(
-    imp: HandTrajectoryImputer, base: Baselines, w: EvalWindows, vis: np.ndarray, scale: float
+    imp: HandTrajectoryImputer, base: Baselines, w: EvalWindows, vis: np.ndarray,
+    scale: float | VarianceCalibration
 ) -> dict:
     """Every metric of one (subset, regime) cell; see the module docstring."""
     truth = w.hands[..., POS]
@@ -209,3 +217,52 @@ def fit_variance_scale(
         zs.append(z[~vis].ravel())
     z = np.concatenate(zs)
     return float((np.quantile(z, target) / k) ** 2) if z.size else 1.0
+
+
+def _validation_z(imp: HandTrajectoryImputer, val: EvalWindows, regimes: tuple[str, ...]
+                  ) -> dict[str, np.ndarray]:
+    """Per invisible position coordinate of val under every regime: standardised error z,
+    calibration key, window index and regime, as flat arrays (raw variances)."""
+    cols: dict[str, list[np.ndarray]] = {"z": [], "key": [], "window": [], "regime": []}
+    for r in regimes:
+        vis = regime_visibility(r, val, seed=1)
+        out = run_imputer(imp, val.head, val.hands, vis)
+        z = np.abs(out.mean[..., POS] - val.hands[..., POS]) / np.sqrt(out.total[..., POS])
+        m = np.broadcast_to((~vis)[..., None], z.shape)
+        key = np.broadcast_to(position_variance_key(out.total), z.shape)
+        win = np.broadcast_to(np.arange(len(val))[:, None, None, None], z.shape)
+        for name, x in (("z", z), ("key", key), ("window", win)):
+            cols[name].append(x[m])
+        cols["regime"].append(np.full(int(m.sum()), r))
+    return {k: np.concatenate(v) for k, v in cols.items()}
+
+
+def fit_variance_calibration(
+    imp: HandTrajectoryImputer, val: EvalWindows, regimes: tuple[str, ...], bins: int = 10
+) -> tuple[VarianceCalibration, dict]:
+    """The calibration by predicted variance (inference.variance_calibration) on the validation
+    split, its source datasets weighted equally, and a report: ±2σ coverage per regime and
+    dataset in a two-fold check (fitted on half the windows, scored on the other half) for it
+    and for the single pooled scale. imp must publish raw variances (variance_scale 1, no
+    calibration), as in evaluation.imputation.evaluate."""
+    # the take name's prefix is its source dataset (dataset-1_...); without names, one group
+    names = val.take.astype(str) if val.take is not None else np.full(len(val), "all")
+    group_of_window = np.array([t.split("_", 1)[0] for t in names])
+    d = _validation_z(imp, val, regimes)
+    groups = group_of_window[d["window"]]
+    cal = VarianceCalibration.fit(d["z"], d["key"], groups, bins)
+    half = (np.random.default_rng(0).permutation(len(val)) < len(val) // 2)[d["window"]]
+    binned, single = np.empty(len(d["z"])), np.empty(len(d["z"]))
+    for fold in (half, ~half):
+        part = VarianceCalibration.fit(d["z"][fold], d["key"][fold], groups[fold], bins)
+        binned[~fold] = part.scale_at(d["key"][~fold])
+        single[~fold] = (np.quantile(d["z"][fold], 0.954) / 2) ** 2
+    report: dict = {"bins": bins, "weighting": "source datasets equally",
+                    "two_fold_coverage_2sigma": {}}
+    for r in regimes:
+        for g in np.unique(groups):
+            sel = (d["regime"] == r) & (groups == g)
+            report["two_fold_coverage_2sigma"][f"{r}/{g}"] = {
+                name: float((d["z"][sel] <= 2 * np.sqrt(s[sel])).mean())
+                for name, s in (("binned", binned), ("single_scale", single))}
+    return cal, report

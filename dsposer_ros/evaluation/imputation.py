@@ -7,8 +7,10 @@ The cells (evaluation.generalisation): subsets test-dataset-1, test-dataset-2, h
 unseen_content x regimes cone90, camera, random10/35/50/70, each with the invisible-frame error
 of the model, linear interpolation, hold-last, the head-relative mean (fitted on the validation
 split) and the head-only regressor, the error next to observations, the observed-frame error and
-+-1/2 sigma coverage. The variance scale is fitted on the validation split (pooled over the
-regimes), never on a test subset. The headline of earlier versions (whole test split, 90 deg
++-1/2 sigma coverage. The variance calibration is fitted on the validation split (pooled over the
+regimes), never on a test subset: by default by the size of the predicted variance with the
+source datasets weighted equally (inference.variance_calibration, `--calibration binned`), or
+one pooled scale (`--calibration scale`). The headline of earlier versions (whole test split, 90 deg
 cone: `position_error_cm`, `calibration_*`, `mae_over_linear`) is kept in the same keys.
 Writes DIR/metrics.json, DIR/metrics.md and DIR/imputation_uncertainty.png (cf. DSPoser Fig. 3).
 """
@@ -27,6 +29,7 @@ from dsposer_ros.evaluation.generalisation import (
     Baselines,
     EvalWindows,
     evaluate_cell,
+    fit_variance_calibration,
     fit_variance_scale,
     regime_visibility,
     run_imputer,
@@ -41,6 +44,7 @@ from dsposer_ros.evaluation.metrics import (
 )
 from dsposer_ros.inference.hand_window import HEAD_POSITION, HEAD_ROT6D
 from dsposer_ros.inference.imputer import HandTrajectoryImputer, ImputedHands
+from dsposer_ros.inference.variance_calibration import VarianceCalibration, scale_factor
 
 POS = slice(0, 3)
 
@@ -83,12 +87,13 @@ def interpolation_baselines(hands: np.ndarray, vis: np.ndarray, fallback: np.nda
     return lin, hold, anchored
 
 
-def calibration(out: ImputedHands, truth: np.ndarray, where: np.ndarray, scale: float
-                ) -> dict[str, float]:
+def calibration(out: ImputedHands, truth: np.ndarray, where: np.ndarray,
+                scale: float | VarianceCalibration) -> dict[str, float]:
     res = {}
+    factor = scale_factor(scale, out.total)
     for name, var in (("aleatoric", out.aleatoric), ("epistemic", out.epistemic),
                       ("total", out.total)):
-        v = scale * var[..., POS]
+        v = factor * var[..., POS]
         for k in (1, 2):
             res[f"{name}_within_{k}sigma"] = sigma_coverage(out.mean[..., POS], truth, v, k, where)
         res[f"{name}_nll"] = gaussian_nll(out.mean[..., POS], truth, v, where)
@@ -167,7 +172,8 @@ def load_subset(name: str, imp: HandTrajectoryImputer, args: argparse.Namespace
     return out
 
 
-def legacy_headline(imp: HandTrajectoryImputer, base: Baselines, w: EvalWindows, scale: float
+def legacy_headline(imp: HandTrajectoryImputer, base: Baselines, w: EvalWindows,
+                    scale: float | VarianceCalibration
                     ) -> tuple[dict, ImputedHands, np.ndarray]:
     """The earlier versions' headline: whole split, 90 deg cone, same keys."""
     vis = regime_visibility("cone90", w)
@@ -195,7 +201,8 @@ def legacy_headline(imp: HandTrajectoryImputer, base: Baselines, w: EvalWindows,
 
 
 def evaluate(imp: HandTrajectoryImputer, args: argparse.Namespace) -> dict:
-    imp.variance_scale = 1.0  # raw variances; a fitted scale is applied explicitly below
+    # raw variances; a fitted scale or calibration is applied explicitly below
+    imp.variance_scale, imp.calibration = 1.0, None
     head_only = None
     if args.head_regressor and (args.head_regressor / "head_regressor.onnx").exists():
         from dsposer_ros.inference.head_regressor import HeadOnlyRegressor
@@ -204,26 +211,35 @@ def evaluate(imp: HandTrajectoryImputer, args: argparse.Namespace) -> dict:
     val = load_subset("val", imp, args)
     base = Baselines.fit(val, imp.canon.forward_axis, head_only)
     scale, scale_info = 1.0, "none (raw variances)"
+    cal, cal_fit = None, None
     if args.fit_scale_on:
         scale = fit_variance_scale(imp, val, tuple(args.regimes))
         scale_info = (f"fitted on {args.fit_scale_on} (total variance, ±2σ -> 95.4%, pooled "
                       f"over {', '.join(args.regimes)})")
+        if args.calibration == "binned":
+            cal, cal_fit = fit_variance_calibration(imp, val, tuple(args.regimes))
+            cal_fit["source"] = (f"fitted on {args.fit_scale_on}, pooled over "
+                                 f"{', '.join(args.regimes)}")
+            print(calibration_fit_markdown(cal, cal_fit), flush=True)
+    applied = cal or scale
     del val
     cells = []
     for name in args.subsets:
         w = load_subset(name, imp, args)
         for regime in args.regimes:
-            cell = evaluate_cell(imp, base, w, regime_visibility(regime, w), scale)
+            cell = evaluate_cell(imp, base, w, regime_visibility(regime, w), applied)
             cells.append({"subset": name, "regime": regime, **cell})
             print(f"{name:16s} {regime:9s} model {cell['invisible_cm']['model']:6.2f} cm, "
                   f"linear {cell['invisible_cm']['linear_interpolation']:6.2f}, "
                   f"±2σ {100 * cell['coverage_2sigma']:.1f}%", flush=True)
     w = load_subset(args.split, imp, args)
-    headline, out, vis = legacy_headline(imp, base, w, scale)
+    headline, out, vis = legacy_headline(imp, base, w, applied)
     metrics = {
         "split": args.split, "model": str(args.model),
         "hand_representation": imp.hand_representation, "ensemble_size": imp.ensemble_size,
         **headline, "variance_scale": scale, "variance_scale_source": scale_info,
+        "variance_calibration": cal.to_dict() if cal else None,
+        "variance_calibration_fit": cal_fit,
         "head_relative_offsets_m": base.head_relative_offsets.tolist(),
         "head_only_regressor": str(args.head_regressor) if head_only else None,
         "head_regressor_blend": imp.head_blend is not None,
@@ -294,6 +310,24 @@ def to_markdown(m: dict) -> str:
                          f"{100 * cal[f'{u}_within_2sigma']:.1f}% | {cal[f'{u}_nll']:.3f} |")
     lines += ["", f"Variance scale: {m['variance_scale']:.3f} ({m['variance_scale_source']}).",
               ""]
+    if m.get("variance_calibration"):
+        lines += ["Applied instead of it (the coverage columns above): the calibration by "
+                  "predicted variance below.", "",
+                  calibration_fit_markdown(VarianceCalibration.from_dict(
+                      m["variance_calibration"]), m["variance_calibration_fit"]), ""]
+    return "\n".join(lines)
+
+
+def calibration_fit_markdown(cal: VarianceCalibration, fit: dict) -> str:
+    lines = [f"Variance calibration by predicted variance ({fit['bins']} bins, "
+             f"{fit['weighting']}; {fit.get('source', '')}): scale "
+             + ", ".join(f"{s:.3f} at {100 * np.sqrt(c):.1f} cm" for c, s in
+                         zip(cal.centres_m2, cal.scales, strict=True)) + ".", "",
+             "| validation, two-fold | ±2σ single scale | ±2σ by predicted variance |",
+             "|---|---|---|"]
+    for cell, cov in fit["two_fold_coverage_2sigma"].items():
+        lines.append(f"| {cell} | {100 * cov['single_scale']:.1f}% | "
+                     f"{100 * cov['binned']:.1f}% |")
     return "\n".join(lines)
 
 
@@ -309,9 +343,14 @@ def main(argv: list[str] | None = None) -> None:
     add_window_arguments(p)
     p.add_argument("--fit-scale-on", choices=["val"], default=None,
                    help="fit one variance scale on this split (never a test subset)")
+    p.add_argument("--calibration", choices=["scale", "binned"], default="binned",
+                   help="with --fit-scale-on: one pooled scale, or a scale by predicted variance "
+                        "with the source datasets weighted equally (inference."
+                        "variance_calibration; the pooled scale is fitted and stored as well)")
     p.add_argument("--write-scale", action="store_true",
-                   help="store the fitted scale as variance_scale in the model's JSON (with "
-                        "--head-blend: in its head_regressor_blend)")
+                   help="store the fitted scale as variance_scale (and the calibration as "
+                        "variance_calibration, removed with --calibration scale) in the model's "
+                        "JSON (with --head-blend: in its head_regressor_blend)")
     p.add_argument("--head-blend", action="store_true",
                    help="evaluate with the model's head-regressor blend (opt-in; "
                         "inference/head_regressor_blend.py)")
@@ -328,8 +367,13 @@ def main(argv: list[str] | None = None) -> None:
         target = meta["head_regressor_blend"] if args.head_blend else meta
         target["variance_scale"] = metrics["variance_scale"]
         target["variance_scale_source"] = metrics["variance_scale_source"]
+        target.pop("variance_calibration", None)
+        if metrics["variance_calibration"]:
+            target["variance_calibration"] = metrics["variance_calibration"]
         jp.write_text(json.dumps(meta, indent=1) + "\n")
-        print(f"wrote variance_scale {metrics['variance_scale']:.4f} into {jp}")
+        print(f"wrote variance_scale {metrics['variance_scale']:.4f}"
+              f"{' and variance_calibration' if metrics['variance_calibration'] else ''} "
+              f"into {jp}")
 
 
 if __name__ == "__main__":

@@ -35,6 +35,7 @@ from dsposer_ros.inference.hand_window import (
 from dsposer_ros.inference.head_regressor_blend import HeadRegressorBlend
 from dsposer_ros.inference.interpolation_blend import InterpolationBlend
 from dsposer_ros.inference.providers import create_session
+from dsposer_ros.inference.variance_calibration import VarianceCalibration, scale_factor
 
 ONNX_NAME = "hand_imputer.onnx"
 JSON_NAME = "hand_imputer.json"
@@ -66,6 +67,11 @@ class ImputedHands:
         return self.aleatoric + self.epistemic
 
 
+def _calibration(meta: dict) -> VarianceCalibration | None:
+    spec = meta.get("variance_calibration")
+    return None if spec is None else VarianceCalibration.from_dict(spec)
+
+
 class HandTrajectoryImputer:
     """The M-member uncertainty-aware MAE as one onnxruntime session."""
 
@@ -80,6 +86,8 @@ class HandTrajectoryImputer:
             self.norm = Normalisation.from_dict(meta["normalisation"])
             self.canon = CanonicalisationConfig(**meta["canonicalisation"])
             self.variance_scale = float(meta.get("variance_scale", 1.0))
+            # where present, used instead of variance_scale (inference.variance_calibration)
+            self.calibration = _calibration(meta)
         except (KeyError, TypeError, ValueError) as err:
             raise ModelError(f"{onnx_path.parent / JSON_NAME}: bad metadata ({err})") from err
         self.format_version = meta.get("format_version")
@@ -133,6 +141,7 @@ class HandTrajectoryImputer:
             blend = HeadRegressorBlend.from_dict(spec)
             where = (model_dir / str(spec["regressor"])).resolve()
             scale = float(spec.get("variance_scale", self.variance_scale))
+            calibration = _calibration(spec)
         except (KeyError, TypeError, ValueError, AttributeError) as err:
             raise ModelError(f"{model_dir}: bad head_regressor_blend ({err})") from err
         try:
@@ -143,7 +152,8 @@ class HandTrajectoryImputer:
         if regressor.window != self.window:
             raise ModelError(f"{where}: regressor window {regressor.window}, imputer "
                              f"{self.window}")
-        self.variance_scale = scale
+        # the blend moves the means, so the plain model's calibration does not carry over
+        self.variance_scale, self.calibration = scale, calibration
         return blend, regressor
 
     def _check_graph(self, onnx_path: Path) -> None:
@@ -268,9 +278,10 @@ class HandTrajectoryImputer:
             mean = self.blend.apply(mean, prior, vis_in, ale + epi, hands)
         if head_blend and self.head_blend is not None:
             mean = self.head_blend.apply(mean, self.head_regressor.predict(head), vis_in)
-        # one calibration factor (fitted on validation data, see evaluation.imputation) scales
-        # both variance types, hence also their sum
-        ale, epi = ale * self.variance_scale, epi * self.variance_scale
+        # the calibration (fitted on validation data, see evaluation.imputation) scales both
+        # variance types by one factor per frame and hand, hence also their sum
+        factor = scale_factor(self.calibration or self.variance_scale, ale + epi)
+        ale, epi = ale * factor, epi * factor
         n_pad = self.window - t
         return ImputedHands(mean=mean[:, n_pad:], aleatoric=ale[:, n_pad:],
                             epistemic=epi[:, n_pad:], observed=visible.astype(bool).copy())

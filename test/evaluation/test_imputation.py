@@ -13,6 +13,7 @@ from dsposer_ros.evaluation.imputation import (
     head_relative_baseline,
     main,
 )
+from dsposer_ros.inference.imputer import HandTrajectoryImputer
 from dsposer_ros.training.synthetic import make_windows
 
 
@@ -61,6 +62,17 @@ def test_cli_writes_metrics_table_and_figure(tmp_path: Path) -> None:
                                          "head_relative_mean"}  # no head-only model given
     stored = json.loads((model / "hand_imputer.json").read_text())
     assert stored["variance_scale"] == pytest.approx(m["variance_scale"])
+    # the default calibration is by predicted variance; it is stored, loaded and reported
+    assert stored["variance_calibration"] == m["variance_calibration"]
+    assert HandTrajectoryImputer.from_directory(model).calibration is not None
+    fit = m["variance_calibration_fit"]["two_fold_coverage_2sigma"]
+    assert set(fit) == {"cone90/all", "random35/all"}
+    assert "by predicted variance" in (out / "metrics.md").read_text()
+    main(["--model", str(model), "--data", "synthetic", "--synthetic-n", "48", "--out",
+          str(tmp_path / "eval_scale"), "--fit-scale-on", "val", "--write-scale",
+          "--calibration", "scale", "--subsets", "test", "--regimes", "cone90",
+          "--head-regressor", str(tmp_path / "absent")])
+    assert "variance_calibration" not in json.loads((model / "hand_imputer.json").read_text())
 
 
 def test_head_relative_baseline_recovers_a_fixed_offset() -> None:
