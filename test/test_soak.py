@@ -10,6 +10,7 @@ import pytest
 
 from dsposer_ros.cli import DELEGATED
 from dsposer_ros.evaluation import soak_faults as sf
+from dsposer_ros.evaluation import soak_trace as st
 
 HZ = 60.0
 
@@ -74,6 +75,32 @@ def test_no_recovery_within_the_horizon() -> None:
     heads = _stream(0.0, 10.0)
     bodies = [(s, t + 0.05) for s, t in heads if t < 2.0]
     assert sf.recovery_s(3.0, heads, bodies, HZ, horizon_s=5.0) is None
+
+
+def test_each_stage_is_timed_to_its_first_answer_after_the_end_with_its_backlog() -> None:
+    heads = _stream(0.0, 10.0)
+    # a burst ending at 3 s: hand detection passes its backlog on at once, imputation answers
+    # every other head pose and takes 0.3 s over the 60 it had waiting, the generator 1.2 s
+    held = [h for h in heads if 2.0 <= h[1] <= 3.0]  # 61, the one at 3.0 too
+    fresh = [h for h in heads if h[1] > 3.0]
+    detection = [(s, 3.0 + 0.001 * i) for i, (s, _) in enumerate(held)] + [
+        (s, t + 0.02) for s, t in fresh]
+    imputation = [(s, 3.0 + 0.3 * i / 30) for i, (s, _) in enumerate(held[::2])] + [
+        (s, max(t, 3.3) + 0.02) for s, t in fresh[::2]]
+    bodies = [(s, 3.0 + 1.2 * i / 60) for i, (s, _) in enumerate(held)] + [
+        (s, max(t, 4.2) + 0.01) for s, t in fresh]
+    detection.sort(key=lambda a: a[1])  # arrival order: the backlog's last overlap fresh ones
+    assert st.first_fresh_answer(3.0, heads, detection) == (pytest.approx(0.02 + 1 / HZ), 37)
+    trace = st.StageTrace.__new__(st.StageTrace)
+    trace.arrivals = {"hand_detection": detection, "imputation": imputation[::-1]}
+    by = trace.by_stage(3.0, heads, bodies)
+    assert list(by) == ["hand_detection", "imputation", "body_generator"]
+    assert by["imputation"] == {"first_fresh_s": pytest.approx(0.32), "messages_before": 31}
+    assert by["body_generator"] == {"first_fresh_s": pytest.approx(1.21), "messages_before": 61}
+    assert st.stage_summary(by) == ("hand_detection 0.04 s (37) -> imputation 0.32 s (31) -> "
+                                    "body_generator 1.21 s (61)")
+    assert st.first_fresh_answer(3.0, heads, [a for a in detection if a[0] <= held[-1][0]]) == (
+        None, 61)
 
 
 def test_rss_of_this_process_and_of_no_process() -> None:

@@ -18,7 +18,8 @@ Per fault: recovery, from the end of the fault (a kill: the restarted node's /hm
 subscription discovered) until the bodies on /body/pose answer the head poses published since,
 steadily (soak_faults.recovery_s), in seconds and windows (40 model frames at 30 fps); for a
 kill also `outage_s`, from the kill itself (the new process's start included: reported, not
-judged). Per node:
+judged); and per stage of the chain, when it first answered a head pose published after the
+fault's end (soak_trace.py: which node a slow recovery waited on). Per node:
 PID(s), RSS (VmRSS) after the warm-up, at the end and the max, deaths nobody asked for, drops
 and skips by reason from /diagnostics (those of killed processes added), internal errors. Fails
 (exit 1) if a node died on its own or is not running at the end, a recovery took longer than one
@@ -41,6 +42,7 @@ from typing import Any
 from dsposer_ros.evaluation import soak_faults as sf
 from dsposer_ros.evaluation.bench_graph import DEFAULT_BAG, BodyWatch, cpu_seconds
 from dsposer_ros.evaluation.soak_input import HEAD_TOPIC, HeadsetInput, load_frames
+from dsposer_ros.evaluation.soak_trace import StageTrace, stage_summary
 from dsposer_ros.resources import find_resource
 from dsposer_ros.standby import NEXT_STANDBY_AFTER_S, TAKE_OVER
 
@@ -94,7 +96,12 @@ class Soak:
         frames = load_frames(a.bag, a.out, a.head_hz)
         live = find_resource("config/live.yaml")
         planned = plan(GraphOptions(mode="simulated_fov", params_file=str(live)))
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+
         self.watch = watch = BodyWatch("soak")
+        # each stage's messages too: which node a slow recovery waited on (soak_trace)
+        self.trace = StageTrace(watch.node, QoSProfile(depth=5000,
+                                                       reliability=ReliabilityPolicy.RELIABLE))
         self.input = HeadsetInput(watch.node, frames, a.head_hz)
         self.graph = ProcessGraph(a.out / "logs")
         self.node_command, self.standby_command = node_command, standby_command
@@ -292,6 +299,7 @@ class Soak:
             first = sf.first_answer_s(self.t0 + f["end_s"], self.heads, bodies)
             f["first_body_s"] = None if first is None else round(first, 3)
             f["recovery_windows"] = None if r is None else round(r / sf.WINDOW_S, 2)
+            f["stages"] = self.trace.by_stage(self.t0 + f["end_s"], self.heads, bodies)
             f["within_one_window"] = r is not None and r <= sf.WINDOW_S
             if f["kind"].startswith("kill_") and r is not None:
                 # from the kill itself: the process's own start (Python, rclpy, the model) too
@@ -360,6 +368,10 @@ def summary(report: dict[str, Any]) -> list[str]:
         restarts = ", ".join("never" if r is None else f"{r:.1f}" for r in k["restart_s"])
         extra = f"; restart {restarts} s" if restarts else ""
         lines.append(f"  {kind:<22} x{k['n']}: recovery {rec} s{extra}")
+    for f in report["faults"]:  # where the time went, for the bursts and the slow ones
+        if "stages" in f and (f["kind"] == "burst" or not f.get("within_one_window")):
+            lines.append(f"    {f['kind']}@{f['at_s']:.0f}s first fresh answer: "
+                         f"{stage_summary(f['stages'])}")
     for name, n in report["nodes"].items():
         rss = n["rss_mb"]
         lines.append(
