@@ -258,6 +258,8 @@ def fit_variance_calibration(
         binned[~fold] = part.scale_at(d["key"][~fold])
         single[~fold] = (np.quantile(d["z"][fold], 0.954) / 2) ** 2
     report: dict = {"bins": bins, "weighting": "source datasets equally",
+                    # fit_variance_scale's value, from the same pass over val
+                    "single_scale": float((np.quantile(d["z"], 0.954) / 2) ** 2),
                     "two_fold_coverage_2sigma": {}}
     for r in regimes:
         for g in np.unique(groups):

@@ -213,14 +213,16 @@ def evaluate(imp: HandTrajectoryImputer, args: argparse.Namespace) -> dict:
     scale, scale_info = 1.0, "none (raw variances)"
     cal, cal_fit = None, None
     if args.fit_scale_on:
-        scale = fit_variance_scale(imp, val, tuple(args.regimes))
         scale_info = (f"fitted on {args.fit_scale_on} (total variance, ±2σ -> 95.4%, pooled "
                       f"over {', '.join(args.regimes)})")
-        if args.calibration == "binned":
+        if args.calibration == "binned":  # one pass over val gives the single scale too
             cal, cal_fit = fit_variance_calibration(imp, val, tuple(args.regimes))
+            scale = cal_fit["single_scale"]
             cal_fit["source"] = (f"fitted on {args.fit_scale_on}, pooled over "
                                  f"{', '.join(args.regimes)}")
             print(calibration_fit_markdown(cal, cal_fit), flush=True)
+        else:
+            scale = fit_variance_scale(imp, val, tuple(args.regimes))
     applied = cal or scale
     del val
     cells = []
