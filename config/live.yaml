@@ -27,6 +27,15 @@ body_generator:
     # a busy moment costs a window instead of queueing latency (60 Hz on 2 cores, same machine
     # and hour, 3 runs each: after each take's first 0.5 s p99 80-159 ms with 1, 251-384 with 50).
     window_queue_depth: 1
+    # A burst (held-back head poses all at once): those that arrived 0.25 s later than head
+    # poses usually do get no body (skips on /diagnostics), so the generator goes on to the
+    # present instead of publishing the backlog first; poses that came on time always get one
+    # (inference/body_catch_up.py; a bag played slowly or as fast as possible loses none).
+    catch_up_lag_s: 0.25
+    # The head reader keeps 100 poses, as the other nodes' sensor inputs do (offline: 1000): of a
+    # burst it keeps the newest, the rest are lost in the reader (counted as lost before the
+    # node) instead of taken one by one, 1-2 ms each on 2 busy cores (`dsposer soak`).
+    head_queue_depth: 100
     # Every window generated afresh (a chained window keeps codes drawn when their frames were
     # newest, with the hands known then, and the denoiser follows them), its samples drawn at
     # fixed quantiles with the hands' mean as condition, so consecutive windows agree where

@@ -19,6 +19,9 @@ head poses), published every stride frames (20 offline, 1 live). For each window
    once from the newest window. At 60 or 90 Hz that is one body per head pose from 30 fps
    models; offline, bodies come in groups of a stride; live (stride 1) one per frame.
 
+Live (`catch_up_lag_s` > 0), head poses that arrived late in a burst get no body and a window
+ending at one is not generated (inference/body_catch_up.py), counted as skips.
+
 Head poses no window will cover (those between the imputer's last window and a gap where it
 resets, or before the first window) are dropped when a window passes them. A time jump back
 (bag loop, clock reset) resets everything. Every drop is a reason in the returned events, never
@@ -41,6 +44,7 @@ import numpy as np
 
 from dsposer_ros import skeleton
 from dsposer_ros.errors import DsposerError
+from dsposer_ros.inference.body_catch_up import BodyCatchUp
 from dsposer_ros.inference.body_generator import BodyWindowGenerator
 from dsposer_ros.inference.body_window import (
     WindowBodies,
@@ -121,6 +125,11 @@ class BodyStream:
     # every window afresh (bench_body_stream --no-context: at stride 1 better on two of three
     # bundled bags, worse on one; under evaluation, issue 10).
     chain_context: bool = True
+    # Live: head poses that arrived in a burst this much later than usual get no body, nor does a
+    # window ending at one (inference/body_catch_up.py); 0: off.
+    catch_up_lag_s: float = 0.0
+    _catch_up: BodyCatchUp = field(init=False)
+    _late: set[int] = field(default_factory=set, init=False)  # stamps of late head poses held
     _heads: list[HeadPose] = field(default_factory=list, init=False)  # stamp order
     _stamps: list[int] = field(default_factory=list, init=False)
     _pending: deque[_Pending] = field(default_factory=deque, init=False)
@@ -132,6 +141,9 @@ class BodyStream:
     _last_head_arrival_s: float = field(default=0.0, init=False)
     border_jumps_m: deque[float] = field(default_factory=lambda: deque(maxlen=10_000), init=False)
     inside_jumps_m: deque[float] = field(default_factory=lambda: deque(maxlen=10_000), init=False)
+
+    def __post_init__(self) -> None:
+        self._catch_up = BodyCatchUp(self.catch_up_lag_s)
 
     @property
     def period_ns(self) -> int:
@@ -155,6 +167,8 @@ class BodyStream:
                 return events
         self._heads.append(pose)
         self._stamps.append(pose.stamp_ns)
+        if self._catch_up.arrived(pose.stamp_ns, self._now_ns()):
+            self._late.add(pose.stamp_ns)
         self._trim(events)
         if self._last is not None and self._covered(pose.stamp_ns, self._last):
             self._answer(self._last, [pose], events, self._first_covered(self._last_stamps))
@@ -194,6 +208,8 @@ class BodyStream:
         self._last_stamps = None
         self._published_ns = None
         self._last_body = None
+        self._catch_up.reset()
+        self._late.clear()
         if self.smoothing is not None:
             self.smoothing.reset()
 
@@ -211,6 +227,9 @@ class BodyStream:
         stamps = window.stamps_ns
         if self._last is not None and stamps[-1] <= self._last.stamps_ns[-1]:
             events.drops.append("window out of order or duplicate")
+            return
+        if int(stamps[-1]) in self._late:
+            events.skips.append("window ending at a late head pose (catching up)")
             return
         poses = [self._pose_at(int(s)) for s in stamps]
         held = int(np.sum(stamps >= self._stamps[0]))  # frames from the oldest head pose held on
@@ -279,6 +298,10 @@ class BodyStream:
         # newest frames). Nearest frame, the earlier on a tie: frame k covers (mid_{k-1}, mid_k].
         mids = (bodies.stamps_ns[:-1] + bodies.stamps_ns[1:]) // 2
         for pose in poses:
+            if pose.stamp_ns in self._late:
+                events.skips.append("head pose arrived late in a burst (catching up)")
+                self._published_ns = pose.stamp_ns  # passed: later windows do not answer it
+                continue
             if pose.stamp_ns < first_covered:
                 events.skips.append("head pose no window answered (the imputer reset)")
                 continue
@@ -302,6 +325,9 @@ class BodyStream:
             return
         jump = float(np.linalg.norm(body.joints_m - last.joints_m, axis=-1).max())
         (self.border_jumps_m if body.window != last.window else self.inside_jumps_m).append(jump)
+
+    def _now_ns(self) -> int:
+        return int(self.clock() * 1e9)
 
     # -- head poses ------------------------------------------------------------------------
 
@@ -344,6 +370,8 @@ class BodyStream:
         if self._published_ns is not None:
             answered = bisect.bisect_right(self._stamps, self._published_ns, hi=n)
         events.drops += ["head pose no window answered within history_s"] * (n - answered)
+        if self._late:
+            self._late.difference_update(self._stamps[:n])
         del self._stamps[:n], self._heads[:n]
 
     def _reset(self, reason: str, events: BodyEvents) -> None:

@@ -150,6 +150,22 @@ class BodyGeneratorNode(AutostartLifecycleNode):
             self, "smoothing_derivative_cutoff_hz", 5.0,
             "One Euro cut-off of the speed estimate (Hz).", min_value=0.1,
         )  # fmt: skip
+        self.catch_up_lag_s = declare(
+            self, "catch_up_lag_s", 0.0,
+            "Live (live.yaml: 0.25): head poses that arrived in a burst this many seconds later "
+            "than head poses usually do get no body, nor is a window ending at one generated "
+            "(counted as skips; inference/body_catch_up.py); 0: every head pose a window covers "
+            "gets one.",
+            min_value=0.0,
+        )  # fmt: skip
+        self.head_queue_depth = declare(
+            self, "head_queue_depth", 1000,
+            "Head poses queued in the reader while a window is generated: deep offline (a "
+            "replay's head stream runs ahead of the windows); live.yaml: 100, as the other nodes' "
+            "sensor inputs, so a burst's oldest poses are lost in the reader (counted) instead of "
+            "taken one by one.",
+            min_value=1,
+        )  # fmt: skip
         self.history_s = declare(
             self, "history_s", 5.0, "Head poses kept for windows still to come (s).", min_value=0.5
         )
@@ -218,7 +234,7 @@ class BodyGeneratorNode(AutostartLifecycleNode):
             generator, offsets, self.frame_rate_hz, self.blend_frames, self.history_s,
             self.max_pending_windows, self.max_head_wait_s, np.random.default_rng(self.seed),
             carry_ahead=self.carry_ahead, smoothing=self._smoothing(),
-            chain_context=self.chain_context,
+            chain_context=self.chain_context, catch_up_lag_s=self.catch_up_lag_s,
         )  # fmt: skip
         self._generation = LatencyWindow(STATS_WINDOW_S)
         self.body_pub = self.create_lifecycle_publisher(BodyPose, self.output_topic, chain_qos())
@@ -231,8 +247,8 @@ class BodyGeneratorNode(AutostartLifecycleNode):
             self.tf_pub = self.create_lifecycle_publisher(TFMessage, "/tf", tf_qos)
         self.inputs = [
             subscribe_input(
-                # deep: a replay's lead of head poses waits here while a window is generated
-                self, PoseStamped, self.head_topic, self._on_head, sensor_qos(1000),
+                self, PoseStamped, self.head_topic, self._on_head,
+                sensor_qos(self.head_queue_depth),
                 self.diagnostics, sensor=True,
             ),
             subscribe_input(

@@ -15,14 +15,13 @@ from __future__ import annotations
 
 import numpy as np
 from dsposer_msgs.msg import BodyPose
-from geometry_msgs.msg import Point, TransformStamped
+from geometry_msgs.msg import Point, Pose, Quaternion, TransformStamped
 from std_msgs.msg import ColorRGBA, Header
 from tf2_msgs.msg import TFMessage
 from visualization_msgs.msg import Marker, MarkerArray
 
 from dsposer_ros import skeleton
 from dsposer_ros.geometry import matrix_to_quat
-from dsposer_ros.ros.conversions import numpy_to_pose
 
 BONES = ColorRGBA(r=0.2, g=0.7, b=1.0, a=0.9)
 JOINTS = ColorRGBA(r=1.0, g=1.0, b=1.0, a=0.9)
@@ -48,14 +47,19 @@ def body_pose_msg(
     num_samples: int,
 ) -> BodyPose:
     """joints (22, 3), global rotations (22, 3, 3), spread (22,) -> BodyPose."""
-    quats = matrix_to_quat(rotations)
+    # Plain floats in one go, each Pose built whole: field by field from numpy scalars costs
+    # twice as much, and a 60 Hz body stream pays it for every head pose (a burst, 100 at once).
+    rows = np.concatenate([joints_m, matrix_to_quat(rotations)], axis=1).tolist()
     return BodyPose(
         header=header,
         body_id=body_id,
         skeleton=skeleton.SKELETON_NAME,
         joint_names=list(skeleton.JOINT_NAMES),
-        poses=[numpy_to_pose(p, q) for p, q in zip(joints_m, quats, strict=True)],
-        position_std=[float(s) for s in position_std_m],
+        poses=[
+            Pose(position=Point(x=x, y=y, z=z), orientation=Quaternion(x=qx, y=qy, z=qz, w=qw))
+            for x, y, z, qx, qy, qz, qw in rows
+        ],
+        position_std=np.asarray(position_std_m, np.float64).tolist(),
         num_samples=int(num_samples),
     )
 
