@@ -36,7 +36,7 @@
     catch_up_lag_s: 0.0           # live.yaml: 0.25 (head poses that came late in a burst: no body)
     history_s: 5.0                # head poses kept for windows still to come
     max_head_wait_s: 1.0          # a window waits for its head poses; dropped after 1 s of silence
-    head_queue_depth: 1000        # head poses queued in the reader; live.yaml: 100
+    head_queue_depth: 1000        # head poses queued in the reader (a window needs its frames')
     max_pending_windows: 8
     window_queue_depth: 50        # windows queued while one is generated; live.yaml: 1 (only the
                                   # newest waits: a busy moment costs a window, not latency)

@@ -6,6 +6,7 @@
     head_topic: /hmd/pose
     output_topic: /hands/observations
     head_tolerance_s: 0.02
+    queue_depth: 100              # head poses and hands queued in each reader; live.yaml: 30
     head_wait_s: 1.0              # hands wait for the head stream to pass their stamp; only if no
                                   # head pose comes for this long (steady time) are they gated with
                                   # the poses there are

@@ -12,6 +12,7 @@
     max_hand_latency_s: 1.0       # frames wait for the hand stream to pass their stamp; only if no
                                   # hands come for this long (steady time) are they released unseen
     max_gap_s: 0.5                # longer gaps in the head stream reset the window
+    head_queue_depth: 100         # head poses queued in the reader; live.yaml: 30
     catch_up_lag_s: 0.0           # live.yaml: 0.25 (stride 1 only); 0: every due window (exact
                                   # offline replay)
     catch_up_max_skip: 10         # windows left out in a row at most while catching up

@@ -2,9 +2,16 @@
 # a hand window for every model frame (a window ending at the newest frame), so the body
 # generator answers every head pose as it comes instead of in groups of T_s = 20 frames.
 # Offline replay keeps the paper's T_s = 20 (config/imputation.yaml).
+hand_detection:
+  ros__parameters:
+    # Every reader keeps 0.5 s at 60 Hz (offline: 100): of a burst the newest messages, the rest
+    # lost in the reader (counted as lost before the node) instead of taken one by one, 1-2 ms
+    # each on 2 busy cores, before the present (`dsposer soak`; README, bursts).
+    queue_depth: 30
 imputation:
   ros__parameters:
     stride: 1
+    head_queue_depth: 30
     # After a gap (a take start) publish from the first frame on: with 10 (offline) the first
     # head poses of every take wait up to 0.3 s for their body. The cost: the first 20 frames
     # are answered from short windows, MPJPE 6.6 / 6.4 / 5.1 cm in frames 0-4 / 5-9 / 10-19
@@ -32,10 +39,9 @@ body_generator:
     # present instead of publishing the backlog first; poses that came on time always get one
     # (inference/body_catch_up.py; a bag played slowly or as fast as possible loses none).
     catch_up_lag_s: 0.25
-    # The head reader keeps 100 poses, as the other nodes' sensor inputs do (offline: 1000): of a
-    # burst it keeps the newest, the rest are lost in the reader (counted as lost before the
-    # node) instead of taken one by one, 1-2 ms each on 2 busy cores (`dsposer soak`).
-    head_queue_depth: 100
+    # The head reader keeps 30 poses (offline: 1000), as the other nodes' readers do here; a
+    # window whose oldest head poses were lost is generated from its frames after them.
+    head_queue_depth: 30
     # Every window generated afresh (a chained window keeps codes drawn when their frames were
     # newest, with the hands known then, and the denoiser follows them), its samples drawn at
     # fixed quantiles with the hands' mean as condition, so consecutive windows agree where

@@ -232,14 +232,16 @@ class BodyStream:
             events.skips.append("window ending at a late head pose (catching up)")
             return
         poses = [self._pose_at(int(s)) for s in stamps]
-        held = int(np.sum(stamps >= self._stamps[0]))  # frames from the oldest head pose held on
-        if held < len(stamps) and held >= self.min_frames and None not in poses[-held:]:
-            # The head stream began inside the window (this node just (re)started): generate the
-            # frames it has, as the imputer does after its own start, rather than drop windows
-            # for a whole window's length (`dsposer soak`: 1.37 s without a body after a restart).
-            window = _newest(window, held)
-            stamps, poses = window.stamps_ns, poses[-held:]
-        if any(p is None for p in poses):
+        missing = [i for i, p in enumerate(poses) if p is None]
+        after = len(stamps) - 1 - missing[-1] if missing else len(stamps)
+        if missing and after >= self.min_frames:
+            # Head poses this node never had: it (re)started inside the window, or its reader lost
+            # the oldest of a burst. Generate the frames after the last of them, as the imputer
+            # does after its own start, rather than drop windows for a whole window's length
+            # (`dsposer soak`: 1.37 s without a body after a restart; 0.9-1.6 s after a burst).
+            window = _newest(window, after)
+            stamps, poses = window.stamps_ns, poses[-after:]
+        elif missing:
             events.drops.append("window without its head poses")
             return
         positions = np.stack([p.position for p in poses])

@@ -160,10 +160,9 @@ class BodyGeneratorNode(AutostartLifecycleNode):
         )  # fmt: skip
         self.head_queue_depth = declare(
             self, "head_queue_depth", 1000,
-            "Head poses queued in the reader while a window is generated: deep offline (a "
-            "replay's head stream runs ahead of the windows); live.yaml: 100, as the other nodes' "
-            "sensor inputs, so a burst's oldest poses are lost in the reader (counted) instead of "
-            "taken one by one.",
+            "Head poses queued in the reader while a window is generated: deep (a replay's head "
+            "stream runs ahead of the windows, and a window needs its frames' head poses; a "
+            "burst's late ones cost little: catch_up_lag_s).",
             min_value=1,
         )  # fmt: skip
         self.history_s = declare(

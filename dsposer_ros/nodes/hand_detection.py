@@ -84,6 +84,13 @@ class HandDetectionNode(Node):
             "Largest stamp difference between hands and head pose.",
             min_value=0.0,
         )
+        self.queue_depth = declare(
+            self, "queue_depth", 100,
+            "Head poses and hands queued in each reader; live.yaml: 30 (0.5 s at 60 Hz: of a "
+            "burst the newest are kept, the rest lost in the reader, counted, instead of taken "
+            "one by one).",
+            min_value=1,
+        )  # fmt: skip
         self.head_wait_s = declare(
             self,
             "head_wait_s",
@@ -118,8 +125,8 @@ class HandDetectionNode(Node):
         self.publisher = self.create_publisher(HandObservations, self.output_topic, reliable)
         self.inputs = [
             subscribe_input(
-                self, PoseStamped, self.head_topic, self._on_head, sensor_qos(), self.diagnostics,
-                sensor=True,
+                self, PoseStamped, self.head_topic, self._on_head, sensor_qos(self.queue_depth),
+                self.diagnostics, sensor=True,
             )
         ]  # fmt: skip
         self._last_head_arrival = time.monotonic()
@@ -147,7 +154,7 @@ class HandDetectionNode(Node):
     def _subscribe_world_hands(self, topic: str) -> None:
         self.inputs.append(
             subscribe_input(
-                self, HandObservations, topic, self._on_world_hands, sensor_qos(),
+                self, HandObservations, topic, self._on_world_hands, sensor_qos(self.queue_depth),
                 self.diagnostics, sensor=True,
             )
         )  # fmt: skip

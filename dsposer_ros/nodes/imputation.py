@@ -84,6 +84,12 @@ class ImputationNode(AutostartLifecycleNode):
             "arrives (detection stalled) are frames that waited this long (steady time) unseen.",
             min_value=0.0,
         )
+        self.head_queue_depth = declare(
+            self, "head_queue_depth", 100,
+            "Head poses queued in the reader; live.yaml: 30 (of a burst the newest are kept, the "
+            "rest lost in the reader, counted, instead of taken one by one).",
+            min_value=1,
+        )  # fmt: skip
         self.max_gap_s = declare(
             self,
             "max_gap_s",
@@ -173,8 +179,8 @@ class ImputationNode(AutostartLifecycleNode):
         )
         self.inputs = [
             subscribe_input(
-                self, PoseStamped, self.head_topic, self._on_head, sensor_qos(), self.diagnostics,
-                sensor=True,
+                self, PoseStamped, self.head_topic, self._on_head,
+                sensor_qos(self.head_queue_depth), self.diagnostics, sensor=True,
             ),
             subscribe_input(
                 self, HandObservations, self.hands_topic, self._on_hands, reliable,

@@ -124,7 +124,7 @@ def test_windows_before_their_head_poses_wait_for_them() -> None:
     assert [b.stamp_ns for b in bodies] == [h.stamp_ns for h in heads]
 
 
-def test_a_window_reaching_back_before_the_head_stream_uses_its_newest_frames() -> None:
+def test_a_window_with_head_poses_missing_uses_its_newest_frames_after_them() -> None:
     # a restarted body generator: its head poses begin 30 frames into the imputer's window
     stream = BodyStream(StandInGenerator(), OFFSETS_M)
     heads = [head(i) for i in range(40)]
@@ -146,6 +146,13 @@ def test_a_window_reaching_back_before_the_head_stream_uses_its_newest_frames() 
     assert stream.add_window(window([h.stamp_ns for h in heads])).drops == [
         "window without its head poses"
     ]
+    # a hole with enough frames after it (the reader lost the oldest of a burst): those frames
+    stream = BodyStream(StandInGenerator(), OFFSETS_M)
+    for h in heads[:20] + heads[25:]:
+        stream.add_head(h)
+    events = stream.add_window(window([h.stamp_ns for h in heads]))
+    assert not events.drops
+    assert [b.stamp_ns for b in events.bodies] == [h.stamp_ns for h in heads[25:]]
 
 
 def test_bad_windows_and_time_jumps_are_dropped_and_survived() -> None:

@@ -184,7 +184,9 @@ def test_a_burst_of_live_windows_with_a_queue_of_one(tmp_path, rclpy_context, bo
     with ProcessGraph(tmp_path / "logs") as graph:
         # 32 samples (~5x the generation time): afresh windows at live.yaml's 4 samples can be
         # generated as fast as the burst arrives (CI once superseded none), so nothing gave way
-        node = start(graph, body_model, **{**live, "num_samples": 32})
+        # and a deep head reader: the test's head poses all come first, faster than real time
+        # (live.yaml's 30 would lose some on a busy machine; that queue is not under test here)
+        node = start(graph, body_model, **{**live, "num_samples": 32, "head_queue_depth": 1000})
         assert probe.wait_for_subscribers(), node.log()
         for head in inputs.heads:
             heads.publish(head)
