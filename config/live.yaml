@@ -11,7 +11,7 @@ hand_detection:
 imputation:
   ros__parameters:
     stride: 1
-    head_queue_depth: 30
+    head_queue_depth: 30          # as hand detection's readers
     # After a gap (a take start) publish from the first frame on: with 10 (offline) the first
     # head poses of every take wait up to 0.3 s for their body. The cost: the first 20 frames
     # are answered from short windows, MPJPE 6.6 / 6.4 / 5.1 cm in frames 0-4 / 5-9 / 10-19
@@ -39,9 +39,12 @@ body_generator:
     # present instead of publishing the backlog first; poses that came on time always get one
     # (inference/body_catch_up.py; a bag played slowly or as fast as possible loses none).
     catch_up_lag_s: 0.25
-    # The head reader keeps 30 poses (offline: 1000), as the other nodes' readers do here; a
-    # window whose oldest head poses were lost is generated from its frames after them.
-    head_queue_depth: 30
+    # The head reader keeps 100 poses (offline: 1000): a burst's oldest are lost in the reader
+    # instead of taken one by one, yet a graph that lags on a loaded machine keeps every pose
+    # that came on time (30, as upstream, lost 20-379 of 2072 at 1x there; `dsposer
+    # bench-graph --head-hz 60`, README). Head poses it lost are interpolated inside a window,
+    # and a window missing its oldest ones is generated from its frames after them.
+    head_queue_depth: 100
     # Every window generated afresh (a chained window keeps codes drawn when their frames were
     # newest, with the hands known then, and the denoiser follows them), its samples drawn at
     # fixed quantiles with the hands' mean as condition, so consecutive windows agree where

@@ -8,7 +8,9 @@ live consumer shows. So, with `lag_s` > 0, a head pose that *arrived* more than 
 (relative to its stamp) than head poses did over the last 30 s, while the stream came over twice
 as fast as real time, is late: it gets no body, and a window ending at one is not generated;
 both are counted as skips. Head poses that arrived on time are always answered, however late
-their windows come (a late body still moves the avatar; none would freeze it).
+their windows come (a late body still moves the avatar; none would freeze it). "Arrived" is when
+the middleware received the pose (the node passes rmw's received_timestamp), not when a node
+that was busy took it from its reader: that backlog is the node's, not the stream's.
 
 None of these marks a head pose late:
 - ordinary network or driver lag (the baseline itself);

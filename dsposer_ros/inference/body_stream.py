@@ -6,9 +6,10 @@ head poses), published every stride frames (20 offline, 1 live). For each window
 
 1. It waits until the head stream has reached its newest stamp (the two topics may arrive in
    either order); the head poses of its stamps give the head features as the imputer computed
-   them (inference/body_window.py). A window whose head poses are missing is dropped; one
-   reaching back before the oldest head pose held (this node just started) is generated from its
-   newest frames that have them (at least `min_frames`).
+   them (inference/body_window.py). Head poses missing inside it (lost in a full reader) are
+   interpolated from their neighbours; a window reaching back before the oldest head pose held
+   (a restart, a burst's oldest lost) is generated from its newest frames that have them (at
+   least `min_frames`); one without enough of them is dropped.
 2. The generator makes the bodies of its frames, given the previous window's context and the
    number of frames the window moved since (its `shift`); with `blend_frames` the disagreement at
    the border with what was already published is faded out (body_window.blend_border).
@@ -46,27 +47,20 @@ from dsposer_ros import skeleton
 from dsposer_ros.errors import DsposerError
 from dsposer_ros.inference.body_catch_up import BodyCatchUp
 from dsposer_ros.inference.body_generator import BodyWindowGenerator
+from dsposer_ros.inference.body_stream_inputs import (
+    HeadPose,
+    ImputedWindow,
+    fill_interior,
+    newest_frames,
+    window_problem,
+)
 from dsposer_ros.inference.body_window import (
     WindowBodies,
     blend_border,
     generate_window,
     window_head_features,
 )
-from dsposer_ros.inference.imputer import ImputedHands
 from dsposer_ros.signals.one_euro import OneEuroFilter
-
-
-@dataclass(frozen=True)
-class HeadPose:
-    stamp_ns: int
-    position: np.ndarray  # (3,) m, world
-    quat_xyzw: np.ndarray  # (4,) unit
-
-
-@dataclass(frozen=True)
-class ImputedWindow:
-    stamps_ns: np.ndarray  # (T,) increasing, each a head pose's stamp
-    hands: ImputedHands  # (T, 2, D)
 
 
 @dataclass(frozen=True)
@@ -155,7 +149,9 @@ class BodyStream:
 
     # -- inputs ----------------------------------------------------------------------------
 
-    def add_head(self, pose: HeadPose) -> BodyEvents:
+    def add_head(self, pose: HeadPose, received_ns: int = 0) -> BodyEvents:
+        """received_ns: when the middleware received it (any clock that advances as steady time
+        does; 0: now): a pose this node takes late because it was busy did not arrive late."""
         events = BodyEvents()
         self._last_head_arrival_s = self.clock()
         if self._stamps:
@@ -167,7 +163,7 @@ class BodyStream:
                 return events
         self._heads.append(pose)
         self._stamps.append(pose.stamp_ns)
-        if self._catch_up.arrived(pose.stamp_ns, self._now_ns()):
+        if self._catch_up.arrived(pose.stamp_ns, received_ns or self._now_ns()):
             self._late.add(pose.stamp_ns)
         self._trim(events)
         if self._last is not None and self._covered(pose.stamp_ns, self._last):
@@ -177,7 +173,7 @@ class BodyStream:
 
     def add_window(self, window: ImputedWindow) -> BodyEvents:
         events = BodyEvents()
-        problem = _window_problem(window)
+        problem = window_problem(window)
         if problem:
             events.drops.append(problem)
             return events
@@ -232,6 +228,7 @@ class BodyStream:
             events.skips.append("window ending at a late head pose (catching up)")
             return
         poses = [self._pose_at(int(s)) for s in stamps]
+        poses = fill_interior(poses, stamps)
         missing = [i for i, p in enumerate(poses) if p is None]
         after = len(stamps) - 1 - missing[-1] if missing else len(stamps)
         if missing and after >= self.min_frames:
@@ -239,7 +236,7 @@ class BodyStream:
             # the oldest of a burst. Generate the frames after the last of them, as the imputer
             # does after its own start, rather than drop windows for a whole window's length
             # (`dsposer soak`: 1.37 s without a body after a restart; 0.9-1.6 s after a burst).
-            window = _newest(window, after)
+            window = newest_frames(window, after)
             stamps, poses = window.stamps_ns, poses[-after:]
         elif missing:
             events.drops.append("window without its head poses")
@@ -382,25 +379,3 @@ class BodyStream:
         events.drops += ["window pending at a jump back in time"] * len(self._pending)
         events.resets.append(reason)
         self.reset()
-
-
-def _newest(window: ImputedWindow, n: int) -> ImputedWindow:
-    h = window.hands
-    hands = ImputedHands(h.mean[-n:], h.aleatoric[-n:], h.epistemic[-n:], h.observed[-n:])
-    return ImputedWindow(window.stamps_ns[-n:], hands)
-
-
-def _window_problem(window: ImputedWindow) -> str:
-    stamps, hands = window.stamps_ns, window.hands
-    if stamps.ndim != 1 or stamps.size == 0:
-        return "malformed window (no stamps)"
-    if np.any(np.diff(stamps) <= 0):
-        return "malformed window (stamps not increasing)"
-    shape = (stamps.size, 2)
-    if hands.mean.shape[:2] != shape or hands.observed.shape != shape:
-        return "malformed window (array sizes)"
-    if not all(np.all(np.isfinite(a)) for a in (hands.mean, hands.aleatoric, hands.epistemic)):
-        return "window not finite"
-    if np.any(hands.aleatoric < 0) or np.any(hands.epistemic < 0):
-        return "window with negative variance"
-    return ""

@@ -281,7 +281,8 @@ class BodyGeneratorNode(AutostartLifecycleNode):
         except InvalidInputError as err:
             self.diagnostics.drop(err.reason)
             return
-        self._handle(self.stream.add_head(HeadPose(stamp, position, quat)))
+        received = self.inputs[0].received_ns  # the head input's
+        self._handle(self.stream.add_head(HeadPose(stamp, position, quat), received))
 
     def _on_window(self, msg: ImputedHandTrajectory) -> None:
         if self.stream is None or not self._frame_ok(msg.header.frame_id):

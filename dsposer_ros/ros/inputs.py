@@ -94,6 +94,9 @@ class InputSubscription:
         self._sensor = sensor
         # BEST_AVAILABLE resolves inside the middleware; rclpy keeps the requested policy.
         self.fell_back = False
+        # When the middleware received the message being handled (system clock, ns; 0: not
+        # known): a node busy elsewhere takes it later, and only this says when it came.
+        self.received_ns = 0
         self.subscription = self._create(qos)
 
     def _create(self, qos: QoSProfile) -> Any:
@@ -103,6 +106,7 @@ class InputSubscription:
         )
 
     def _on_message(self, msg: Any, info: dict[str, Any]) -> None:
+        self.received_ns = int(info.get("received_timestamp") or 0)
         self.diagnostics.received(self.topic, msg)
         lost = self.gaps.lost(info.get("publication_sequence_number"))
         if lost:

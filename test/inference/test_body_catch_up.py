@@ -50,18 +50,26 @@ def timeline(
     return sorted(events, key=lambda e: (e[0], e[1] == "window"))
 
 
-def run(events: list[tuple[int, str, int]], lag_s: float) -> tuple[list[int], list[str]]:
-    """-> the head indices answered with a body, in order, and the skip reasons."""
+def run(
+    events: list[tuple[int, str, int]], lag_s: float, busy_ns: tuple[int, int] | None = None,
+    tell_received: bool = True,
+) -> tuple[list[int], list[str]]:
+    """-> the head indices answered with a body, in order, and the skip reasons. `busy_ns`:
+    steady times (from the stream's start) in which the node takes nothing; what came meanwhile
+    is taken at its end, told when it was received unless not `tell_received`."""
     clock = Clock()
     stream = BodyStream(StandInGenerator(), OFFSETS_M, clock=clock, carry_ahead=0.75,
                         catch_up_lag_s=lag_s, chain_context=False)  # fmt: skip
     heads = [head(i, HZ) for i in range(max(i for _, _, i in events) + 1)]
     index = {h.stamp_ns: i for i, h in enumerate(heads)}
     answered, skips = [], []
-    for now, kind, i in events:
+    for received, kind, i in events:
+        now = received
+        if busy_ns and CLOCK_OFFSET + busy_ns[0] <= received < CLOCK_OFFSET + busy_ns[1]:
+            now = CLOCK_OFFSET + busy_ns[1] + i * 10_000  # taken one after the other
         clock.now_ns = now
         if kind == "head":
-            got = stream.add_head(heads[i])
+            got = stream.add_head(heads[i], received if tell_received else 0)
         else:
             got = stream.add_window(window([h.stamp_ns for h in heads[max(0, i - 78) : i + 1 : 2]]))
         assert not got.drops, (now, kind, i, got.drops)
@@ -105,3 +113,15 @@ def test_a_stream_that_begins_with_a_backlog_is_answered_in_full() -> None:
     # its first 3.3 s at once (a recording flushed on connection): not known to be live
     answered, skips = run(timeline(400, stall=(0, 200)), LAG_S)
     assert answered == list(range(400)) and not skips
+
+
+def test_a_node_that_was_busy_answers_what_came_on_time_meanwhile() -> None:
+    # the node takes nothing for 0.6 s (a slow machine), then the 36 head poses that came
+    # meanwhile at once: they were received on time, so each gets its body, late
+    events = timeline(1200)
+    busy = (12 * 10**9, 12_600_000_000)
+    answered, skips = run(events, LAG_S, busy_ns=busy)
+    assert answered == list(range(1200)) and not skips
+    # told nothing of when they were received, they would look like a burst's
+    answered, skips = run(events, LAG_S, busy_ns=busy, tell_received=False)
+    assert "head pose arrived late in a burst (catching up)" in skips

@@ -141,14 +141,22 @@ def test_a_window_with_head_poses_missing_uses_its_newest_frames_after_them() ->
         "window without its head poses"
     ]
     stream = BodyStream(StandInGenerator(), OFFSETS_M)
-    for h in heads[20:30] + heads[31:]:
+    for h in heads[20:30] + heads[31:39] + [head(40)]:
         stream.add_head(h)
     assert stream.add_window(window([h.stamp_ns for h in heads])).drops == [
         "window without its head poses"
-    ]
-    # a hole with enough frames after it (the reader lost the oldest of a burst): those frames
+    ]  # the newest frame's own head pose lost, too few before it
+    # lost inside the window (the reader overflowed while the node was busy): interpolated,
+    # the window generated whole; the lost ones themselves get no body (never held)
     stream = BodyStream(StandInGenerator(), OFFSETS_M)
     for h in heads[:20] + heads[25:]:
+        stream.add_head(h)
+    events = stream.add_window(window([h.stamp_ns for h in heads]))
+    assert not events.drops
+    assert [b.stamp_ns for b in events.bodies] == [h.stamp_ns for h in heads[:20] + heads[25:]]
+    # at the start of it, with enough frames after (a restart, a burst's oldest lost): those
+    stream = BodyStream(StandInGenerator(), OFFSETS_M)
+    for h in heads[25:]:
         stream.add_head(h)
     events = stream.add_window(window([h.stamp_ns for h in heads]))
     assert not events.drops
