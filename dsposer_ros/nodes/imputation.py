@@ -13,6 +13,7 @@ dropped and reported, never fatal.
 from __future__ import annotations
 
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -158,6 +159,10 @@ class ImputationNode(AutostartLifecycleNode):
         )
         # Frames otherwise wait for the hand stream; this only acts when it has stopped.
         self._hands_at_last_tick = -1
+        # Steady time the newest frame's window was left out while catching up: if no newer
+        # frame has come a model period later (the stream stopped after a burst), a tick computes
+        # it, so a frame's window is either superseded or published.
+        self._left_out_at: float | None = None
         self._expiry = steady_timer(
             self, max(0.05, self.max_hand_latency_s / 4), self.diagnostics.guard(self._expire)
         )
@@ -235,6 +240,12 @@ class ImputationNode(AutostartLifecycleNode):
         if self.imputer is not None and hands == self._hands_at_last_tick:
             self._handle(self.assembler.expire())
         self._hands_at_last_tick = hands
+        left_out = self._left_out_at
+        waited = left_out is not None and time.monotonic() - left_out > 1 / self.frame_rate_hz
+        if self.imputer is not None and waited:
+            self._left_out_at = None
+            self.diagnostics.count("windows left out, then published: no newer frame came")
+            self._impute_and_publish()
 
     def _handle(self, events: StreamEvents) -> None:
         for reason in events.drops:
@@ -246,9 +257,11 @@ class ImputationNode(AutostartLifecycleNode):
                 self.diagnostics.warn("window reset", f"window reset: {event.reason}")
                 self.diagnostics.count("resets")
                 self.sliding.reset()
+                self._left_out_at = None
                 self._report_fill()
                 continue
             self.sliding.push(event)
+            self._left_out_at = None
             self._report_fill()
             self.diagnostics.count("frames")
             if not self.sliding.due():
@@ -258,6 +271,7 @@ class ImputationNode(AutostartLifecycleNode):
             if self.catch_up.skip(event.stamp_ns, self.assembler.clock(), superseded):
                 self.sliding.restart_stride()
                 self.diagnostics.skip("window superseded while catching up")
+                self._left_out_at = time.monotonic()
                 continue
             self._impute_and_publish()
 
