@@ -179,8 +179,15 @@ class BodyStream:
             return events
         self._pending.append(_Pending(window, self.clock()))
         while len(self._pending) > self.max_pending_windows:
-            self._pending.popleft()
-            events.drops.append("burst: windows waiting for their head poses")
+            oldest = self._pending.popleft().window
+            # Live windows overlap: the next one waiting covers the oldest one's frames, so those
+            # head poses still get a body from it; only frames it does not reach are lost.
+            s = oldest.stamps_ns
+            open_frames = s if self._published_ns is None else s[s > self._published_ns]
+            if not (open_frames < self._first_covered(self._pending[0].window.stamps_ns)).any():
+                events.skips.append("window superseded while waiting for its head poses")
+            else:
+                events.drops.append("burst: windows waiting for their head poses")
         self._process_ready(events)
         return events
 

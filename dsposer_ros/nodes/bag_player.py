@@ -10,7 +10,8 @@ those topics and keeps its bag time at most `flow.max_lead_s` ahead of the graph
 (dsposer_ros/bags/pacing.py), so a replay as fast as possible goes as fast as the graph can take
 and no queue overflows: the graph computes what it computes at 1x. If the graph stops answering
 on a topic for `flow.stall_timeout_s`, the player warns and plays on without waiting for that
-topic until it answers again; the topics that still answer go on pacing it.
+topic until it answers again; the topics that still answer go on pacing it. When a progress topic
+gains a publisher (a node restarted), the topics holding playback up are not waited for at once.
 """
 
 from __future__ import annotations
@@ -35,6 +36,10 @@ from dsposer_ros.ros.node_main import run_node
 from dsposer_ros.ros.params import declare
 
 LATCHED_TOPICS = ("/tf_static",)
+# After a node restarted, a progress topic that has not answered for this long is taken to be
+# after it in the chain (it cannot answer before the new node has input); the others answer
+# every frame well within it.
+RESTART_GRACE_S = 0.25
 
 
 class BagPlayer(Node):
@@ -115,6 +120,12 @@ class BagPlayer(Node):
         # progress topics that stopped answering: not waited for until they answer again (a node
         # that died and is starting again, a graph without a body model)
         self._stalled: set[str] = set()
+        self._progress_subs: dict[str, Any] = {}
+        # publishers each progress topic had at its last answer: one more while the graph is
+        # silent is a node that restarted (a killed one's stays matched until its lease ends)
+        self._publishers_at_answer: dict[str, int] = {}
+        self._answered_at: dict[str, float] = {}  # steady time of each topic's last answer
+        self._restart: tuple[float, list[str]] = (-float("inf"), [])  # when seen, which topics
         self._clock_ns: int | None = None
         self._clock_pub = self.create_publisher(Clock, "/clock", QoSProfile(depth=10))
         try:
@@ -223,6 +234,9 @@ class BagPlayer(Node):
                 break
             time.sleep(0.05)
         time.sleep(0.2)  # matching completes on the publishers' side a moment later
+        with self._progress:  # the graph's publishers as matched now, before any answer
+            for topic, sub in self._progress_subs.items():
+                self._publishers_at_answer[topic] = sub.get_publisher_count()
         if self._limiters:
             leads = {t: lim.max_lead_ns / 1e9 for t, lim in self._limiters.items()}
             self.get_logger().info(f"flow control: at most this many s ahead of each: {leads}")
@@ -240,11 +254,43 @@ class BagPlayer(Node):
                 self._limiters[topic].answered(stamp.sec * 1_000_000_000 + stamp.nanosec)
                 self._last_answer = time.monotonic()
                 self._stalled.discard(topic)
+                self._answered_at[topic] = self._last_answer
+                sub = self._progress_subs.get(topic)
+                if sub is not None:
+                    self._publishers_at_answer[topic] = sub.get_publisher_count()
                 self._progress.notify_all()
 
-        return self.create_subscription(
+        sub = self.create_subscription(
             message_class(msgtype), topic, self.diagnostics.guard(on_answer), qos
         )
+        self._progress_subs[topic] = sub
+        self._publishers_at_answer[topic] = sub.get_publisher_count()  # matched later: above
+        return sub
+
+    def _restarted(self) -> list[str]:
+        """Progress topics with more publishers than at their last answer or at the last look
+        (a node that stopped cleanly left first): each restart is seen once."""
+        out = []
+        for topic, sub in self._progress_subs.items():
+            now = sub.get_publisher_count()
+            if now > self._publishers_at_answer[topic]:
+                out.append(topic)
+            self._publishers_at_answer[topic] = now
+        return out
+
+    def _quiet_since_restart(self, blocking: list[str]) -> list[str]:
+        """Of the topics holding playback up: the restarted ones, and those that have not
+        answered for RESTART_GRACE_S since (downstream of it; the others answer meanwhile)."""
+        restarted = self._restarted()
+        now = time.monotonic()
+        if restarted:
+            self._restart = (now, restarted)
+        seen_at, who = self._restart
+        if now - seen_at > self.stall_timeout_s:
+            return []  # long past: the stall rule decides
+        grace_over = now - seen_at >= RESTART_GRACE_S
+        return [t for t in blocking
+                if t in who or (grace_over and self._answered_at.get(t, 0.0) < seen_at)]
 
     def _wait_for_graph(self, log_time_ns: int) -> float:
         """Block until every progress topic allows this message; -> seconds waited."""
@@ -255,6 +301,18 @@ class BagPlayer(Node):
                                   if t not in self._stalled and not lim.may_play(log_time_ns))
                 if not blocking:
                     break
+                quiet = self._quiet_since_restart(blocking)
+                if quiet:
+                    # The new node answers only once it has input, and the nodes after it only
+                    # after it: waiting for them would stall the replay for flow.stall_timeout_s
+                    # after every restart.
+                    self._stalled.update(quiet)
+                    self.diagnostics.drop(
+                        "flow control: a node restarted; playing on without waiting for the "
+                        "topics it holds up until they answer again",
+                        f"a new publisher on {self._restart[1]}; not waiting for {quiet}",
+                    )  # fmt: skip
+                    continue
                 silent = time.monotonic() - max(self._last_answer, start)
                 if silent >= self.stall_timeout_s:
                     # only these: the topics that still answer keep pacing the replay (a restarted
@@ -266,7 +324,8 @@ class BagPlayer(Node):
                         f"no answer on {blocking} for {self.stall_timeout_s} s",
                     )  # fmt: skip
                     break
-                self._progress.wait(self.stall_timeout_s - silent)
+                # short waits: a restarted node shows only as a new publisher, not a notification
+                self._progress.wait(min(self.stall_timeout_s - silent, 0.1))
             for limiter in self._limiters.values():
                 limiter.played(log_time_ns)
         return time.monotonic() - start

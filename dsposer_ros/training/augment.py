@@ -140,15 +140,27 @@ def head_features(head_pos: np.ndarray, head_rot: np.ndarray) -> np.ndarray:
     return out
 
 
+def source_dataset(take_name: str) -> str:
+    """A take's source dataset: its name up to the first "_" (dataset-1_dance-short_... ->
+    dataset-1); the whole name where there is none."""
+    return take_name.split("_", 1)[0]
+
+
 class TakeSampler:
     """Draws augmented windows of T frames from whole takes.
 
     takes: objects with head_pose (F, 7) [position, quaternion xyzw] and hands (F, 2, 9)
     [wrist position, 6D rotation] (data.windows.Take). Takes are drawn in proportion to their
-    length; a window needs T + 1 source frames at its speed (one more for the first velocity).
+    length times (frames of their source dataset)^-dataset_balance: 0 draws every frame alike,
+    so the biggest dataset dominates; 1 gives each source dataset (the take name's prefix
+    before "_") the same share of windows. A window needs T + 1 source frames at its speed (one
+    more for the first velocity).
     """
 
-    def __init__(self, takes: list, window: int, cfg: AugmentConfig, seed: int = 0) -> None:
+    def __init__(self, takes: list, window: int, cfg: AugmentConfig, seed: int = 0,
+                 dataset_balance: float = 0.0) -> None:
+        if not 0.0 <= dataset_balance <= 1.0:
+            raise ValueError(f"dataset_balance must be in [0, 1], got {dataset_balance}")
         usable = [k for k in takes if k.num_frames >= window + 2]
         self.window, self.cfg = window, cfg
         self.rng = np.random.default_rng(seed)
@@ -162,7 +174,10 @@ class TakeSampler:
         self.mirror_c = estimate_wrist_mirror(
             quat_to_matrix(self.head_quat[::5]), rot6d_to_matrix(hands[::5, :, 3:9])
         )
-        self.weights = self.lengths / self.lengths.sum()
+        source = np.array([source_dataset(getattr(k, "name", "")) for k in usable])
+        per_source = {g: self.lengths[source == g].sum() for g in set(source)}
+        share = np.array([float(per_source[g]) for g in source]) ** -dataset_balance
+        self.weights = self.lengths * share / (self.lengths * share).sum()
 
     def _resample(self, n: int) -> Poses:
         t, cfg, rng = self.window, self.cfg, self.rng

@@ -31,7 +31,7 @@ from dsposer_ros.inference.hand_window import (
     Normalisation,
     hand_dim,
 )
-from dsposer_ros.training.augment import AugmentConfig, TakeSampler
+from dsposer_ros.training.augment import AugmentConfig, TakeSampler, source_dataset
 from dsposer_ros.training.distributed import (
     DistContext,
     all_reduce_max,
@@ -74,8 +74,10 @@ def load_takes(split: str, args: argparse.Namespace) -> list:
     return load(split, hand_repr="position_rot6d", cache_dir=args.cache_dir)
 
 
-def val_windows(args: argparse.Namespace) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Fixed val windows: head (N, T, 18), hands (N, T, 2, D), head_pose (N, T, 7)."""
+def val_windows(args: argparse.Namespace
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Fixed val windows: head (N, T, 18), hands (N, T, 2, D), head_pose (N, T, 7) and each
+    window's source dataset (N,)."""
     d = hand_dim(args.hand_repr)
     if args.data == "synthetic":
         from dsposer_ros.geometry import matrix_to_quat, rot6d_to_matrix
@@ -83,12 +85,14 @@ def val_windows(args: argparse.Namespace) -> tuple[np.ndarray, np.ndarray, np.nd
 
         w = make_windows(max(64, args.synthetic_n // 8), args.window, 9, seed=1)
         quat = matrix_to_quat(rot6d_to_matrix(w.head[..., 0:6].astype(np.float64)))
-        return w.head, w.hands[..., :d], np.concatenate([w.head[..., 12:15], quat], -1)
+        pose = np.concatenate([w.head[..., 12:15], quat], -1)
+        return w.head, w.hands[..., :d], pose, np.full(len(w.head), "synthetic")
     from dsposer_ros.data.windows import load_windows
 
     w = load_windows("val", window=args.window, stride=args.stride, hand_repr=args.hand_repr,
                      cache_dir=args.cache_dir)
-    return np.asarray(w.head), np.asarray(w.hands), np.asarray(w.head_pose)
+    source = np.array([source_dataset(str(t)) for t in w.take])
+    return np.asarray(w.head), np.asarray(w.hands), np.asarray(w.head_pose), source
 
 
 def observation_variance(norm: Normalisation, args: argparse.Namespace) -> list[float]:
@@ -200,6 +204,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--restart-schedule", action="store_true",
                    help="on resume, start the LR schedule (warm-up, cosine) afresh at the "
                    "checkpoint's step; --max-minutes is then this run's training time")
+    p.add_argument("--dataset-balance", type=float, default=0.0,
+                   help="0: windows drawn in proportion to frames; 1: each source dataset "
+                   "(take-name prefix) drawn equally often; between: length x "
+                   "dataset_frames^-balance")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto")
@@ -216,7 +224,8 @@ def setup(args: argparse.Namespace, ckpt: dict | None, ctx: DistContext
     t0 = time.time()
     takes = load_takes("train", args)
     aug = AugmentConfig.none() if args.no_augment else AugmentConfig()
-    sampler = TakeSampler(takes, args.window, aug, seed=args.seed)
+    sampler = TakeSampler(takes, args.window, aug, seed=args.seed,
+                          dataset_balance=args.dataset_balance)
     del takes
     train = TrainBatches(sampler, d, args.regimes, seed=args.seed + 7)
     if ckpt is not None:
@@ -235,8 +244,15 @@ def setup(args: argparse.Namespace, ckpt: dict | None, ctx: DistContext
                             head_context=args.head_context,
                             obs_var=tuple(observation_variance(prep.norm, args)) if residual
                             else ())
-    vh, vg, vpose = val_windows(args)
-    val = {r: prep.batch(vh, vg, val_visibility(vpose, vg, r)) for r in ("cone90", "mixed")}
+    vh, vg, vpose, vsource = val_windows(args)
+    val = {}
+    for r in ("cone90", "mixed"):
+        vis = val_visibility(vpose, vg, r)
+        val[r] = prep.batch(vh, vg, vis)
+        # each source dataset on its own too: the pooled figure is the biggest one's
+        for g in sorted(set(vsource)) if len(set(vsource)) > 1 else ():
+            keep = vsource == g
+            val[f"{r}_{g}"] = prep.batch(vh[keep], vg[keep], vis[keep])
     if ctx.is_main:
         print(f"train {len(sampler.lengths)} takes ({int(sampler.lengths.sum())} frames), val "
               f"{len(vh)} windows, loaded in {time.time() - t0:.0f}s")

@@ -124,6 +124,35 @@ def test_windows_before_their_head_poses_wait_for_them() -> None:
     assert [b.stamp_ns for b in bodies] == [h.stamp_ns for h in heads]
 
 
+def test_live_windows_superseded_while_waiting_lose_no_body() -> None:
+    """A burst of live windows (one per frame) ahead of their head poses: the oldest beyond
+    max_pending_windows are superseded, not lost, since the next covers their frames; a window
+    with frames no later one covers is a drop."""
+    stream = BodyStream(StandInGenerator(), OFFSETS_M, max_pending_windows=4)
+    heads = [head(i) for i in range(80)]
+    stamps = [h.stamp_ns for h in heads]
+
+    def live_window(i: int) -> ImputedWindow:
+        return window(stamps[max(0, i - 39):i + 1])
+
+    for i in range(40):  # in step: a head pose, then its frame's window
+        stream.add_head(heads[i])
+        stream.add_window(live_window(i))
+    skips, drops, bodies = [], [], []
+    for i in range(40, 80):  # then the windows of frames 40..79 before their head poses
+        ev = stream.add_window(live_window(i))
+        skips, drops = skips + ev.skips, drops + ev.drops
+    assert drops == [] and skips == ["window superseded while waiting for its head poses"] * 36
+    for h in heads[40:]:
+        bodies += stream.add_head(h).bodies
+    assert [b.stamp_ns for b in bodies] == stamps[40:]  # every later pose answered, in order
+    far = BodyStream(StandInGenerator(), OFFSETS_M, max_pending_windows=1)
+    far.add_head(heads[0])
+    far.add_window(window(stamps[1:11]))
+    ev = far.add_window(window(stamps[20:30]))  # frames 1..19 covered by no later window
+    assert ev.drops == ["burst: windows waiting for their head poses"] and ev.skips == []
+
+
 def test_a_window_with_head_poses_missing_uses_its_newest_frames_after_them() -> None:
     # a restarted body generator: its head poses begin 30 frames into the imputer's window
     stream = BodyStream(StandInGenerator(), OFFSETS_M)

@@ -142,3 +142,53 @@ def test_a_topic_that_stops_answering_does_not_stall_the_others(tmp_path, rclpy_
     # other (that made it stall every flow.stall_timeout_s while the node was away)
     assert "1 so far" in log and "2 so far" not in log, log
     probe.close()
+
+
+def test_a_restarted_node_is_not_waited_for_until_the_stall_timeout(
+    tmp_path, rclpy_context
+) -> None:
+    """A node killed and started again: its new publisher shows, the old one stays matched (a
+    killed participant's lease runs on), and it answers only once it has input, as does the node
+    after it. The player plays on at once instead of stalling flow.stall_timeout_s (here 60 s)
+    on either, and waits on them again once they answer."""
+    bag = write_sample_bag(tmp_path / "bag", frames=FRAMES)
+    probe = Probe(rclpy_context)
+    every = probe.publisher(HandObservations, "/test/every_frame")
+    windows = {"pub": probe.publisher(HandObservations, "/test/windows")}
+    bodies = probe.publisher(HandObservations, "/test/bodies")  # after the restarted node
+    poses: list[PoseStamped] = []
+
+    def start_again() -> None:  # a new node, 0.3 s after the old one "died" (still matched)
+        restart.cancel()
+        windows["pub"] = probe.publisher(HandObservations, "/test/windows")
+        windows["new"] = True
+
+    restart = probe.node.create_timer(0.3, start_again)
+    restart.cancel()
+
+    def on_pose(msg: PoseStamped) -> None:
+        poses.append(msg)
+        every.publish(stamped(HandObservations(), stamp_ns(msg.header.stamp)))
+        if len(poses) == 41:
+            restart.reset()
+        # the new node answers once it has had input for a while
+        if len(poses) <= 40 or (windows.get("new") and len(poses) >= 60):
+            windows["pub"].publish(stamped(HandObservations(), stamp_ns(msg.header.stamp)))
+            bodies.publish(stamped(HandObservations(), stamp_ns(msg.header.stamp)))
+
+    probe.node.create_subscription(PoseStamped, "/hmd/pose", on_pose, RELIABLE)
+    with ProcessGraph(tmp_path / "logs") as graph:
+        player = graph.start("bag_player", {
+            "bag": str(bag), "rate": 0.0, "topics": ["/hmd/pose"], "wait_for_subscribers_s": 20.0,
+            "flow.progress_topics": ["/test/every_frame", "/test/windows", "/test/bodies"],
+            "flow.max_lead_s": [LEAD_S], "flow.stall_timeout_s": 60.0,
+        })  # fmt: skip
+        assert probe.spin_until(lambda: player.popen.poll() is not None, 40), player.log()
+        assert player.popen.returncode == 0, player.log()
+        probe.spin_for(0.3)
+    assert len(poses) == FRAMES
+    log = player.log()
+    assert "a node restarted" in log and "a new publisher on ['/test/windows']" in log, log
+    assert "'/test/bodies'" in log and "1 so far" in log and "2 so far" not in log, log
+    assert "stopped answering" not in log, log
+    probe.close()

@@ -98,3 +98,30 @@ def test_head_features_velocities() -> None:
     f = head_features(p.head_pos, p.head_rot)
     assert f.shape == (2, 4, 18)
     np.testing.assert_allclose(f[..., 15:18], np.diff(p.head_pos, axis=1))
+
+
+def test_dataset_balance_shares_windows_between_source_datasets() -> None:
+    from types import SimpleNamespace
+
+    import pytest
+
+    from dsposer_ros.training.augment import source_dataset
+
+    takes = make_takes(4, 60, seed=1) + make_takes(1, 480, seed=2)
+    # four short takes of one dataset, one long one of another
+    named = [SimpleNamespace(head_pose=k.head_pose, hands=k.hands, num_frames=k.num_frames,
+                             name=f"{'big' if i == 4 else 'small'}_take_{i:03d}")
+             for i, k in enumerate(takes)]
+    assert source_dataset(named[0].name) == "small"
+    by_frames = TakeSampler(named, 20, AugmentConfig.none(), dataset_balance=0.0)
+    np.testing.assert_allclose(by_frames.weights, [60 / 720] * 4 + [480 / 720])
+    balanced = TakeSampler(named, 20, AugmentConfig.none(), dataset_balance=1.0)
+    np.testing.assert_allclose(balanced.weights, [0.125] * 4 + [0.5])  # half each, by length
+    half = TakeSampler(named, 20, AugmentConfig.none(), dataset_balance=0.5).weights
+    assert by_frames.weights[0] < half[0] < balanced.weights[0]
+    # unnamed takes are one dataset: balance changes nothing
+    np.testing.assert_allclose(
+        TakeSampler(takes, 20, AugmentConfig.none(), dataset_balance=1.0).weights,
+        by_frames.weights)
+    with pytest.raises(ValueError, match="dataset_balance"):
+        TakeSampler(named, 20, AugmentConfig.none(), dataset_balance=1.5)
