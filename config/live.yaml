@@ -22,7 +22,10 @@ imputation:
     # at once are left out (at most 10 in a row; the body generator keeps only the newest
     # window anyway): frames 0.25 s further behind than usual while the stamps come over twice
     # as fast as real time (inference/catch_up.py). Ordinary detection lag, a bag played as fast
-    # as possible or slowly, and a hand stall's deadline leave every window in.
+    # as possible or slowly, and a hand stall's deadline leave every window in. With it on, the
+    # windows that fall due while input that waited in the readers is handled give way to the
+    # newest, so a machine too slow for a window per frame sheds windows instead of queueing
+    # them (60 Hz on a slow 2-core VM: p95 head pose to body ~1.2 s -> ~0.3 s; README).
     catch_up_lag_s: 0.25
 body_generator:
   ros__parameters:

@@ -133,7 +133,9 @@ class MonitorState:
         lines += ["", "node rates and latency (from /diagnostics)"]
         for name, status in sorted(self.nodes.items()):
             for key, value in status.values.items():
-                if key.startswith(("input rate", "output rate", "latency", "window fill")):
+                if key.startswith(
+                    ("input rate", "output rate", "latency", "reader delay", "window fill")
+                ):
                     lines.append(f"  {name:<22}{key:<48}{value}")
         drops = [
             (name, key, value)

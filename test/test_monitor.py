@@ -47,7 +47,8 @@ def test_latency_live_is_system_time_minus_stamp_and_the_report_names_everything
     state.on_message("/hmd/pose", 5 * NS, 10.0, 5 * NS + 3_000_000)
     state.on_status(
         "/imputation", 1, "dropped: wrong frame_id",
-        {"state": "active", "dropped: wrong frame_id": "2", "window fill": "40/40"}, 10.0,
+        {"state": "active", "dropped: wrong frame_id": "2", "window fill": "40/40",
+         "reader delay (ms) /hmd/pose": "p50 1.0 / p95 2.0 / max 3.0"}, 10.0,
     )  # fmt: skip
     state.on_status("/gone", 0, "ok", {}, 1.0)
     report = state.render(10.5)
@@ -57,6 +58,7 @@ def test_latency_live_is_system_time_minus_stamp_and_the_report_names_everything
     assert re.search(r"/gone\s+STALE", report)
     assert re.search(r"/imputation\s+dropped: wrong frame_id\s+2", report)
     assert re.search(r"/imputation\s+window fill\s+40/40", report)
+    assert re.search(r"/imputation\s+reader delay \(ms\) /hmd/pose\s+p50 1.0 / p95 2.0", report)
 
 
 def dsposer(*args: str) -> subprocess.Popen[str]:

@@ -33,6 +33,9 @@ from dsposer_ros.resources import find_resource
 DEFAULT_BAG = "bags/bandai_demo_hands"
 VIDEO_BAG = "bags/bandai_test_egocentric"
 PLAYED = ("/hmd/pose", "/ground_truth/hands")
+# the stages before the body, heard here as well: where along the chain the latency accrues
+STAGES = {"/hands/observations": "dsposer_msgs/msg/HandObservations",
+          "/hands/imputed": "dsposer_msgs/msg/ImputedHandTrajectory"}  # fmt: skip
 _TICKS = os.sysconf("SC_CLK_TCK")
 
 
@@ -170,6 +173,7 @@ class BodyWatch:
         self.latency_s: list[float] = []
         self.latency_by_stamp: dict[int, float] = {}
         self.status: dict[str, dict[str, str]] = {}
+        self.stage_latency_s: dict[str, list[float]] = {t: [] for t in STAGES}
         self._context = Context()
         rclpy.init(context=self._context)
         self.node = rclpy.create_node(f"{name}_{os.getpid()}", context=self._context)
@@ -191,9 +195,19 @@ class BodyWatch:
                 self.latency_s.append(max(now - reached, 0.0))
                 self.latency_by_stamp[stamp] = max(now - reached, 0.0)
 
+        def on_stage(topic: str, data: bytes) -> None:
+            now = time.monotonic()
+            stamp = header_stamp_ns(data)
+            reached = None if stamp is None else self.clock.reached(stamp, now)
+            if reached is not None:
+                self.stage_latency_s[topic].append(max(now - reached, 0.0))
+
         def on_diagnostics(msg: Any) -> None:
             for s in msg.status:
-                self.status[s.name] = {kv.key: kv.value for kv in s.values}
+                # meters fall to "-" once their window is past the replay's end: keep the last
+                # figures they had
+                kept = self.status.setdefault(s.name, {})
+                kept.update({kv.key: kv.value for kv in s.values if kv.value not in ("-", "nan")})
 
         self.node.create_subscription(Clock, "/clock", on_clock, qos)
         self.node.create_subscription(
@@ -203,6 +217,10 @@ class BodyWatch:
         self.node.create_subscription(
             message_class("dsposer_msgs/msg/BodyPose"), "/body/pose", on_body, qos, raw=True
         )
+        for topic, msgtype in STAGES.items():
+            self.node.create_subscription(
+                message_class(msgtype), topic, lambda d, t=topic: on_stage(t, d), qos, raw=True
+            )
         self.node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, qos)
         self._executor = SingleThreadedExecutor(context=self._context)
         self._executor.add_node(self.node)
@@ -342,6 +360,10 @@ def bench_rate(bag: Path, head_hz: float, out_dir: Path, mode: str = "simulated_
             [v for k, v in watch.latency_by_stamp.items() if k in model_frames]),
         "latency_ms_between_frames": _percentiles_ms(
             [v for k, v in watch.latency_by_stamp.items() if k not in model_frames]),
+        # head stamp to arrival here of each stage's output (its header stamp: the newest head
+        # frame it answers), the body's as latency_ms
+        "latency_ms_by_stage": {t: _percentiles_ms(v) for t, v in watch.stage_latency_s.items()}
+        | {"/body/pose": _percentiles_ms(watch.latency_s)},
         "cpu_cores_per_node": {k: round(v, 3) for k, v in cpu.items()},
         "cpu_cores_graph": round(sum(cpu.values()), 3),
         "replay_wall_s": round(wall, 2),
@@ -350,7 +372,7 @@ def bench_rate(bag: Path, head_hz: float, out_dir: Path, mode: str = "simulated_
         # each node's own figures at the end (its /diagnostics: the last seconds of the replay),
         # to see which stage the latency accrues in
         "node_latency_ms": {
-            name: {k: v for k, v in values.items() if "latency" in k}
+            name: {k: v for k, v in values.items() if "latency" in k or "delay" in k}
             for name, values in watch.status.items()
         },
         "cpu_count": os.cpu_count(),

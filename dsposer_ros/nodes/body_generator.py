@@ -248,7 +248,7 @@ class BodyGeneratorNode(AutostartLifecycleNode):
             subscribe_input(
                 self, PoseStamped, self.head_topic, self._on_head,
                 sensor_qos(self.head_queue_depth),
-                self.diagnostics, sensor=True,
+                self.diagnostics, sensor=True, drain=True,
             ),
             subscribe_input(
                 self, ImputedHandTrajectory, self.imputed_topic, self._on_window,

@@ -111,7 +111,7 @@ class HeadsetInputNode(Node):
         self.inputs = [
             subscribe_input(
                 self, PoseStamped, head_topic, self._on_head, sensor_qos(), self.diagnostics,
-                sensor=True,
+                sensor=True, drain=True,
             )
         ]  # fmt: skip
         for side, topic in enumerate((left, right)):
@@ -119,7 +119,7 @@ class HeadsetInputNode(Node):
                 self.inputs.append(
                     subscribe_input(
                         self, PoseStamped, topic, lambda m, s=side: self._on_hand(s, m),
-                        sensor_qos(), self.diagnostics, sensor=True,
+                        sensor_qos(), self.diagnostics, sensor=True, drain=True,
                     )
                 )  # fmt: skip
         steady_timer(self, 0.02, self.diagnostics.guard(self._release))

@@ -6,8 +6,10 @@ of T_w frames and, every T_s frames, runs the MAE ensemble (onnxruntime) and pub
 /hands/imputed (dsposer_msgs/ImputedHandTrajectory: mean, aleatoric and epistemic variance,
 observed mask) plus /hands/imputed/markers for RViz / Foxglove. With `catch_up_lag_s` (live)
 windows a newer one supersedes at once are left out while it works through a backlog
-(inference/catch_up.py). A lifecycle node: the model is loaded in on_configure; bad input is
-dropped and reported, never fatal.
+(inference/catch_up.py), and of the windows that fall due while input that waited in the
+readers is handled only the newest is computed (docs/architecture.md, readers are drained).
+A lifecycle node: the model is loaded in on_configure; bad input is dropped and reported, never
+fatal.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from __future__ import annotations
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from dsposer_msgs.msg import HandObservations, ImputedHandTrajectory
@@ -48,8 +51,8 @@ from dsposer_ros.ros.qos import chain_qos, sensor_qos
 
 
 class ImputationNode(AutostartLifecycleNode):
-    def __init__(self) -> None:
-        super().__init__("imputation")
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("imputation", **kwargs)
         self.model = declare(
             self, "model", "hand_imputer",
             "Bundled model (models/<name>): hand_imputer (wrist position + 6D rotation) or "
@@ -115,7 +118,9 @@ class ImputationNode(AutostartLifecycleNode):
             self, "catch_up_lag_s", 0.0,
             "Live: while working through a backlog (a burst), a due window whose frame is this "
             "much further behind than frames usually are is left out, a newer one follows at "
-            "once (inference/catch_up.py; counted as a skip); 0: every due window is computed. "
+            "once (inference/catch_up.py; counted as a skip); and windows that fall due while "
+            "input waiting in the readers is handled give way to the newest (a node that cannot "
+            "keep up sheds windows instead of queueing them); 0: every due window is computed. "
             "Stride 1 only.",
             min_value=0.0,
         )  # fmt: skip
@@ -175,6 +180,12 @@ class ImputationNode(AutostartLifecycleNode):
             self.get_logger().warning(f"catch_up_lag_s is for stride 1; off at {self.stride}")
             lag_s = 0.0
         self.catch_up = CatchUp(lag_s, self.catch_up_max_skip)
+        # Live (catch-up on): a window that falls due while the node handles input that was
+        # waiting in its readers is computed once they are empty, the newest due window only
+        # (the generator keeps only the newest anyway). Offline every due window is computed.
+        self._merge_waiting = lag_s > 0
+        self._pending = False  # a due window waits for the readers to be handled
+        self._since_published = 0  # frames pushed since the last window went out
         reliable = chain_qos()
         self.trajectory_pub = self.create_lifecycle_publisher(
             ImputedHandTrajectory, self.output_topic, reliable
@@ -185,11 +196,12 @@ class ImputationNode(AutostartLifecycleNode):
         self.inputs = [
             subscribe_input(
                 self, PoseStamped, self.head_topic, self._on_head,
-                sensor_qos(self.head_queue_depth), self.diagnostics, sensor=True,
+                sensor_qos(self.head_queue_depth), self.diagnostics, sensor=True, drain=True,
+                after=self._publish_waiting,
             ),
             subscribe_input(
                 self, HandObservations, self.hands_topic, self._on_hands, reliable,
-                self.diagnostics,
+                self.diagnostics, drain=self._merge_waiting, after=self._publish_waiting,
             ),
         ]  # fmt: skip
         self.diagnostics.set_value("model", str(path))
@@ -239,6 +251,7 @@ class ImputationNode(AutostartLifecycleNode):
         hands = self.diagnostics.counts["hand observations"]
         if self.imputer is not None and hands == self._hands_at_last_tick:
             self._handle(self.assembler.expire())
+            self._publish_waiting()
         self._hands_at_last_tick = hands
         left_out = self._left_out_at
         waited = left_out is not None and time.monotonic() - left_out > 1 / self.frame_rate_hz
@@ -254,13 +267,18 @@ class ImputationNode(AutostartLifecycleNode):
             self.diagnostics.skip(reason)
         for i, event in enumerate(events.ordered):
             if isinstance(event, Reset):
+                self._publish_waiting()  # the last window before the gap
                 self.diagnostics.warn("window reset", f"window reset: {event.reason}")
                 self.diagnostics.count("resets")
                 self.sliding.reset()
+                self._since_published = 0
                 self._left_out_at = None
                 self._report_fill()
                 continue
+            if self._since_published >= self.sliding.length // 2:
+                self._publish_waiting()  # half a window at most between two published ones
             self.sliding.push(event)
+            self._since_published += 1
             self._left_out_at = None
             self._report_fill()
             self.diagnostics.count("frames")
@@ -273,6 +291,18 @@ class ImputationNode(AutostartLifecycleNode):
                 self.diagnostics.skip("window superseded while catching up")
                 self._left_out_at = time.monotonic()
                 continue
+            if not self._merge_waiting:
+                self._impute_and_publish()
+                continue
+            if self._pending:
+                self.sliding.restart_stride()
+                self.diagnostics.skip("window superseded by frames that were waiting")
+            self._pending = True
+
+    def _publish_waiting(self) -> None:
+        """The window that fell due last, once the input waiting in the readers is handled."""
+        if self._pending and self.imputer is not None:
+            self._pending = False
             self._impute_and_publish()
 
     def _report_fill(self) -> None:
@@ -298,6 +328,7 @@ class ImputationNode(AutostartLifecycleNode):
             ensemble_size=self.imputer.ensemble_size,
         )
         self.trajectory_pub.publish(msg)
+        self._since_published = 0
         # The newest frame's stamp is the head pose the window answers.
         self.diagnostics.published(self.output_topic, int(stamps[-1]))
         if self.marker_pub.get_subscription_count():  # built only for someone listening

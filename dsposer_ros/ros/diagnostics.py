@@ -9,7 +9,9 @@ calls it) and `published(topic, stamp_ns)` per output give `input rate (Hz) <top
 rate (Hz) <topic>`; an output whose stamp is that of a head pose received on
 `latency_reference_topic` adds `latency (ms) <topic>` (p50 / p95 / max from that head pose's
 arrival to the output: the time the node took, queueing included) and `p95 latency (ms) <topic>`
-(that p95 alone, a number a plot draws). `state` (a callable) gives the
+(that p95 alone, a number a plot draws); arrival is when the middleware received the message,
+and `reader delay (ms) <topic>` how long inputs waited in the reader before the node took
+them (a node that cannot keep up shows it here first). `state` (a callable) gives the
 node's state (`state` value, e.g. a lifecycle node's). Every warning and drop reason is logged the
 first time, then at most once per LOG_EVERY_S with how many happened since ("(x29 since)"), so
 bad input cannot flood the log. Under use_sim_time nothing is published before the first /clock
@@ -66,6 +68,7 @@ class DiagnosticsReporter:
         self._inputs: dict[str, RateMeter] = {}
         self._outputs: dict[str, RateMeter] = {}
         self._latency: dict[str, LatencyWindow] = {}
+        self._reader_delay: dict[str, LatencyWindow] = {}
         self._head_arrivals = ArrivalTimes()
         self._meter_lock = threading.Lock()  # the bag player publishes from its own thread
         self._timer = steady_timer(node, period_s, self.publish)
@@ -73,15 +76,22 @@ class DiagnosticsReporter:
     def count(self, what: str, n: int = 1) -> None:
         self.counts[what] += n
 
-    def received(self, topic: str, msg: Any = None) -> None:
-        """One input message arrived on `topic` (before any check)."""
+    def received(self, topic: str, msg: Any = None, received_ns: int = 0) -> None:
+        """One input message arrived on `topic` (before any check); `received_ns`: when the
+        middleware received it (system clock; 0: not known), so the time it then waited in the
+        reader counts as `reader delay (ms) <topic>` and as part of the node's latency."""
         now = time.monotonic()
         header = getattr(msg, "header", None)
+        waited = max(time.time_ns() - received_ns, 0) / 1e9 if received_ns > 0 else 0.0
         with self._meter_lock:
             self._inputs.setdefault(topic, RateMeter(RATE_WINDOW_S)).tick(now)
+            if received_ns > 0:
+                self._reader_delay.setdefault(topic, LatencyWindow(RATE_WINDOW_S)).add(now, waited)
             if topic == self.latency_reference_topic and header is not None:
                 stamp = header.stamp
-                self._head_arrivals.arrived(stamp.sec * 1_000_000_000 + stamp.nanosec, now)
+                self._head_arrivals.arrived(
+                    stamp.sec * 1_000_000_000 + stamp.nanosec, now - waited
+                )
 
     def published(self, topic: str, stamp_ns: int | None = None) -> None:
         """One output message went out on `topic`, answering the head pose of `stamp_ns`."""
@@ -201,6 +211,9 @@ class DiagnosticsReporter:
                 KeyValue(key=f"{kind} rate (Hz) {topic}", value=f"{meter.rate(now):.1f}")
                 for topic, meter in sorted(meters.items())
             ]
+        for topic, window in sorted(self._reader_delay.items()):
+            p = window.percentiles(now)
+            values.append(KeyValue(key=f"reader delay (ms) {topic}", value=format_percentiles(p)))
         for topic, window in sorted(self._latency.items()):
             p = window.percentiles(now)
             values.append(KeyValue(key=f"latency (ms) {topic}", value=format_percentiles(p)))

@@ -20,6 +20,7 @@ from collections.abc import Callable
 from typing import Any
 
 from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.exceptions import InvalidHandle
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
@@ -85,6 +86,8 @@ class InputSubscription:
         *,
         sensor: bool,
         lost_reason: str | None = None,
+        drain: bool = False,
+        after: Callable[[], None] | None = None,
     ) -> None:
         self.node, self.msg_type, self.topic = node, msg_type, topic
         self.lost_reason = lost_reason or f"lost before the node ({topic})"
@@ -92,6 +95,8 @@ class InputSubscription:
         self.gaps = SequenceGaps()
         self._callback = diagnostics.guard(callback)
         self._sensor = sensor
+        self.drain = drain
+        self._after = None if after is None else diagnostics.guard(after)
         # BEST_AVAILABLE resolves inside the middleware; rclpy keeps the requested policy.
         self.fell_back = False
         # When the middleware received the message being handled (system clock, ns; 0: not
@@ -106,8 +111,34 @@ class InputSubscription:
         )
 
     def _on_message(self, msg: Any, info: dict[str, Any]) -> None:
+        self._handle(msg, info)
+        if self.drain:
+            self._drain()
+        if self._after is not None:
+            self._after()
+
+    def _drain(self) -> None:
+        # The executor takes one message per reader per wait, so behind a slow callback (an
+        # inference) a 60 Hz head reader is emptied at the inference rate and its poses wait
+        # there ever longer (bench-graph: 0.5-0.7 s). Take what it holds now instead, at most
+        # a queue's worth, so a publisher faster than the callback cannot hold the node here.
+        sub = self.subscription
+        for _ in range(max(sub.qos_profile.depth, 1)):
+            try:
+                with sub.handle:  # rclpy's executors take messages the same way
+                    taken = sub.handle.take_message(sub.msg_type, sub.raw)
+            except Exception as err:  # destroyed meanwhile, or an rclpy without this call
+                if not isinstance(err, InvalidHandle):
+                    self.drain = False
+                    self.node.get_logger().warning(f"cannot drain {self.topic}: {err!r}")
+                return
+            if taken is None:
+                return
+            self._handle(*taken)
+
+    def _handle(self, msg: Any, info: dict[str, Any]) -> None:
         self.received_ns = int(info.get("received_timestamp") or 0)
-        self.diagnostics.received(self.topic, msg)
+        self.diagnostics.received(self.topic, msg, self.received_ns)
         lost = self.gaps.lost(info.get("publication_sequence_number"))
         if lost:
             self.diagnostics.drop(self.lost_reason, n=lost)
@@ -140,8 +171,13 @@ def subscribe_input(
     *,
     sensor: bool = False,
     lost_reason: str | None = None,
+    drain: bool = False,
+    after: Callable[[], None] | None = None,
 ) -> InputSubscription:
     """Subscribe `callback` to `topic` (see the module docstring); keep the returned object.
-    `lost_reason`: the drop reason for lost messages where a short queue loses them on purpose."""
+    `lost_reason`: the drop reason for lost messages where a short queue loses them on purpose.
+    `drain`: each time the executor hands over a message, the messages queued behind it are
+    handled too (for cheap, fast inputs such as head poses beside a slow callback); `after`
+    (guarded like the callback) runs once they all are."""
     return InputSubscription(node, msg_type, topic, callback, qos, diagnostics, sensor=sensor,
-                             lost_reason=lost_reason)  # fmt: skip
+                             lost_reason=lost_reason, drain=drain, after=after)  # fmt: skip

@@ -7,6 +7,8 @@ tries again every `retry_configure_s` seconds, so dropping the file in place bri
 
 from __future__ import annotations
 
+from typing import Any
+
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 
 from dsposer_ros.ros.diagnostics import DiagnosticsReporter
@@ -17,8 +19,9 @@ PRIMARY_INACTIVE = 2
 
 
 class AutostartLifecycleNode(LifecycleNode):
-    def __init__(self, name: str) -> None:
-        super().__init__(name)
+    def __init__(self, name: str, **kwargs: Any) -> None:
+        """kwargs: rclpy Node's (context, parameter_overrides, ...), e.g. for a node in a test."""
+        super().__init__(name, **kwargs)
         self.autostart = declare(self, "autostart", True, "Configure and activate at start.")
         self.retry_configure_s = declare(
             self, "retry_configure_s", 5.0, "Retry a failed configure this often (s); 0: never.",

@@ -9,39 +9,20 @@ from pathlib import Path
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
-from dsposer_msgs.msg import HandObservation, HandObservations, ImputedHandTrajectory
+from dsposer_msgs.msg import HandObservations, ImputedHandTrajectory
 from geometry_msgs.msg import PoseStamped
-from helpers.ros_probe import Probe, diagnostics_of, level, stamped, values
+from helpers.imputation_inputs import BASE_NS, PERIOD_NS, hands_msg, head_msg
+from helpers.ros_probe import Probe, diagnostics_of, level, values
 
 from dsposer_ros.launching import ProcessGraph, wait_until
 from dsposer_ros.resources import find_resource
-from dsposer_ros.ros.conversions import hand_observation, imputed_trajectory_to_numpy, numpy_to_pose
-
-PERIOD_NS = 33_333_333
-BASE_NS = 1_700_000_000_000_000_000
+from dsposer_ros.ros.conversions import imputed_trajectory_to_numpy
 
 
 @pytest.fixture(scope="module")
 def model_dir() -> Path:
     """The bundled model, or another one named by DSPOSER_IMPUTER_MODEL."""
     return Path(os.environ.get("DSPOSER_IMPUTER_MODEL") or find_resource("models/hand_imputer"))
-
-
-def head_msg(i: int, t0: int = BASE_NS) -> PoseStamped:
-    msg = PoseStamped()
-    msg.pose = numpy_to_pose(np.array([0.5 + 0.01 * i, 0.0, 1.6]))
-    return stamped(msg, t0 + i * PERIOD_NS)
-
-
-def hands_msg(i: int, visible: tuple[bool, bool], t0: int = BASE_NS) -> HandObservations:
-    msg = HandObservations()
-    quat = np.array([0.0, 0.0, 0.0, 1.0])
-    pos = [np.array([0.8 + 0.01 * i, 0.2, 1.1]), np.array([0.8 + 0.01 * i, -0.2, 1.1])]
-    msg.left, msg.right = (
-        hand_observation(v, p, quat, source=HandObservation.SOURCE_SIMULATED_FOV)
-        for v, p in zip(visible, pos, strict=True)
-    )
-    return stamped(msg, t0 + i * PERIOD_NS)
 
 
 def start_imputation(graph: ProcessGraph, model: Path) -> object:
@@ -233,9 +214,11 @@ def test_the_head_regressor_blend_is_opt_in(tmp_path, rclpy_context, model_dir) 
 
 def test_live_windows_superseded_in_a_burst_are_left_out(tmp_path, rclpy_context, model_dir):
     """Live settings (a window per frame, config/live.yaml's catch-up): held-back input sent at
-    once is worked through without a window for every frame of it, counted as skips; the
-    frames before it (all but a machine hiccup's few) and those after it (once caught up) each
-    get their window, and never more than 10 in a row are left out."""
+    once is worked through without a window for every frame of it, counted as skips (left out
+    while catching up, or superseded by frames that were waiting in the readers); the frames
+    before it (all but a machine hiccup's few) and those after it (once caught up) each get
+    their window, and never more than half a window (20 frames) lies between two windows'
+    newest frames, so every frame is in one."""
     probe = Probe(rclpy_context)
     heads = probe.publisher(PoseStamped, "/hmd/pose")
     hands = probe.publisher(HandObservations, "/hands/observations")
@@ -267,8 +250,9 @@ def test_live_windows_superseded_in_a_burst_are_left_out(tmp_path, rclpy_context
         assert probe.spin_until(lambda: 119 in ends(), 10), node.log()
         probe.spin_for(1.2)  # the next /diagnostics
         assert node.popen.poll() is None, node.log()
-    skipped = int(values(diagnostics_of(diags, "/imputation")[-1]).get(
-        "skipped: window superseded while catching up", "0"))  # fmt: skip
+    status = values(diagnostics_of(diags, "/imputation")[-1])
+    skipped = sum(int(status.get(f"skipped: window superseded {why}", "0"))
+                  for why in ("while catching up", "by frames that were waiting"))  # fmt: skip
     published = ends()
     # live: a window for every frame while the node keeps up; a hiccup of the loaded machine
     # over catch_up_lag_s is a backlog too (frames 8-11 once left out so in CI), so a few may go
@@ -276,7 +260,7 @@ def test_live_windows_superseded_in_a_burst_are_left_out(tmp_path, rclpy_context
     assert len(missed_live) <= 5, sorted(missed_live)
     assert set(range(105, 120)) <= published  # caught up
     in_order = sorted(published)
-    assert max(b - a for a, b in itertools.pairwise(in_order)) <= 11  # max_skip 10
+    assert max(b - a for a, b in itertools.pairwise(in_order)) <= 21  # half a window
     # most of the burst is left out (every window: all 45); how many get a window depends on
     # how fast the node drains it (10-15 of 45 seen on a loaded 2-core machine)
     assert skipped >= 30 and len(published & set(range(45, 90))) <= 22
