@@ -95,6 +95,12 @@ def parse_take_name(name: str) -> TakeInfo:
     return TakeInfo(stem, parts[0], parts[1], parts[2], parts[3])
 
 
+def source_dataset(take_name: str) -> str:
+    """A take's source dataset: its name up to the first "_" (dataset-1_dance-short_... ->
+    dataset-1); the whole name where there is none (takes from other sources)."""
+    return take_name.split("_", 1)[0]
+
+
 def iter_bvh_texts(source: Path) -> Iterator[tuple[str, str]]:
     """(take name, BVH text) for every .bvh in an archive (streamed) or folder, in stored order."""
     if source.is_dir():

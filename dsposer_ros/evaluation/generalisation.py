@@ -24,6 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dsposer_ros.data.bandai import source_dataset
 from dsposer_ros.evaluation.metrics import position_error_cm
 from dsposer_ros.geometry import matrix_to_quat, quat_to_matrix, rot6d_to_matrix
 from dsposer_ros.inference.hand_prior import (
@@ -245,9 +246,9 @@ def fit_variance_calibration(
     dataset in a two-fold check (fitted on half the windows, scored on the other half) for it
     and for the single pooled scale. imp must publish raw variances (variance_scale 1, no
     calibration), as in evaluation.imputation.evaluate."""
-    # the take name's prefix is its source dataset (dataset-1_...); without names, one group
+    # without take names, one group
     names = val.take.astype(str) if val.take is not None else np.full(len(val), "all")
-    group_of_window = np.array([t.split("_", 1)[0] for t in names])
+    group_of_window = np.array([source_dataset(t) for t in names])
     d = _validation_z(imp, val, regimes)
     groups = group_of_window[d["window"]]
     cal = VarianceCalibration.fit(d["z"], d["key"], groups, bins)

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dsposer_ros.data.bandai import source_dataset
 from dsposer_ros.geometry import (
     axis_angle_to_matrix,
     matrix_to_quat,
@@ -138,12 +139,6 @@ def head_features(head_pos: np.ndarray, head_rot: np.ndarray) -> np.ndarray:
     out[..., HEAD_POSITION] = head_pos[..., 1:, :]
     out[..., HEAD_VEL] = head_pos[..., 1:, :] - head_pos[..., :-1, :]
     return out
-
-
-def source_dataset(take_name: str) -> str:
-    """A take's source dataset: its name up to the first "_" (dataset-1_dance-short_... ->
-    dataset-1); the whole name where there is none."""
-    return take_name.split("_", 1)[0]
 
 
 class TakeSampler:

@@ -26,12 +26,13 @@ import numpy as np
 import torch
 from torch import nn
 
+from dsposer_ros.data.bandai import source_dataset
 from dsposer_ros.inference.hand_window import (
     CanonicalisationConfig,
     Normalisation,
     hand_dim,
 )
-from dsposer_ros.training.augment import AugmentConfig, TakeSampler, source_dataset
+from dsposer_ros.training.augment import AugmentConfig, TakeSampler
 from dsposer_ros.training.distributed import (
     DistContext,
     all_reduce_max,

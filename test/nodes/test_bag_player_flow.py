@@ -109,6 +109,22 @@ def test_the_player_waits_for_as_many_subscribers_as_asked(tmp_path, rclpy_conte
     assert "starting with" not in player.log()
 
 
+def replay_paced(tmp_path, probe, bag, progress_topics: list[str], stall_timeout_s: float,
+                 timeout_s: float) -> str:  # fmt: skip
+    """Play `bag`'s head poses as fast as the probe's answers on `progress_topics` allow; ->
+    the player's log, once it has ended well."""
+    with ProcessGraph(tmp_path / "logs") as graph:
+        player = graph.start("bag_player", {
+            "bag": str(bag), "rate": 0.0, "topics": ["/hmd/pose"], "wait_for_subscribers_s": 20.0,
+            "flow.progress_topics": progress_topics,
+            "flow.max_lead_s": [LEAD_S], "flow.stall_timeout_s": stall_timeout_s,
+        })  # fmt: skip
+        assert probe.spin_until(lambda: player.popen.poll() is not None, timeout_s), player.log()
+        assert player.popen.returncode == 0, player.log()
+        probe.spin_for(0.3)
+    return player.log()
+
+
 def test_a_topic_that_stops_answering_does_not_stall_the_others(tmp_path, rclpy_context) -> None:
     """A node downstream dies (its topic goes quiet) while the rest of the graph answers: the
     player stalls once, then goes on paced by the topics that answer (a restarted node needs a
@@ -126,17 +142,8 @@ def test_a_topic_that_stops_answering_does_not_stall_the_others(tmp_path, rclpy_
             windows.publish(stamped(HandObservations(), stamp_ns(msg.header.stamp)))
 
     probe.node.create_subscription(PoseStamped, "/hmd/pose", on_pose, RELIABLE)
-    with ProcessGraph(tmp_path / "logs") as graph:
-        player = graph.start("bag_player", {
-            "bag": str(bag), "rate": 0.0, "topics": ["/hmd/pose"], "wait_for_subscribers_s": 20.0,
-            "flow.progress_topics": ["/test/every_frame", "/test/windows"],
-            "flow.max_lead_s": [LEAD_S], "flow.stall_timeout_s": 1.0,
-        })  # fmt: skip
-        assert probe.spin_until(lambda: player.popen.poll() is not None, 60), player.log()
-        assert player.popen.returncode == 0, player.log()
-        probe.spin_for(0.3)
+    log = replay_paced(tmp_path, probe, bag, ["/test/every_frame", "/test/windows"], 1.0, 60)
     assert len(poses) == FRAMES
-    log = player.log()
     assert "stopped answering" in log and "['/test/windows']" in log, log
     # one stall: the player did not go back to waiting on the quiet topic at each answer of the
     # other (that made it stall every flow.stall_timeout_s while the node was away)
@@ -177,17 +184,9 @@ def test_a_restarted_node_is_not_waited_for_until_the_stall_timeout(
             bodies.publish(stamped(HandObservations(), stamp_ns(msg.header.stamp)))
 
     probe.node.create_subscription(PoseStamped, "/hmd/pose", on_pose, RELIABLE)
-    with ProcessGraph(tmp_path / "logs") as graph:
-        player = graph.start("bag_player", {
-            "bag": str(bag), "rate": 0.0, "topics": ["/hmd/pose"], "wait_for_subscribers_s": 20.0,
-            "flow.progress_topics": ["/test/every_frame", "/test/windows", "/test/bodies"],
-            "flow.max_lead_s": [LEAD_S], "flow.stall_timeout_s": 60.0,
-        })  # fmt: skip
-        assert probe.spin_until(lambda: player.popen.poll() is not None, 40), player.log()
-        assert player.popen.returncode == 0, player.log()
-        probe.spin_for(0.3)
+    topics = ["/test/every_frame", "/test/windows", "/test/bodies"]
+    log = replay_paced(tmp_path, probe, bag, topics, 60.0, 40)
     assert len(poses) == FRAMES
-    log = player.log()
     assert "a node restarted" in log and "a new publisher on ['/test/windows']" in log, log
     assert "'/test/bodies'" in log and "1 so far" in log and "2 so far" not in log, log
     assert "stopped answering" not in log, log

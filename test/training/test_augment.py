@@ -105,7 +105,7 @@ def test_dataset_balance_shares_windows_between_source_datasets() -> None:
 
     import pytest
 
-    from dsposer_ros.training.augment import source_dataset
+    from dsposer_ros.data.bandai import source_dataset
 
     takes = make_takes(4, 60, seed=1) + make_takes(1, 480, seed=2)
     # four short takes of one dataset, one long one of another
