@@ -18,6 +18,7 @@
     execution_provider: cpu       # cuda / tensorrt need onnxruntime-gpu; a missing one: the CPU
     carry_ahead: 0.5              # head poses up to 0.5 periods past a window's newest frame
                                   # are answered from it (the nearest frame); live.yaml: 0.75
+    max_body_rate_hz: 0.0         # 0: a body for every head pose; live.yaml: at most 150 a second
     revise_frames: 0              # diffusion: shared frames keep their codes (revising the
                                   # newest ones measured worse: model card)
     chain_context: true           # each window given the previous one's codes; false: afresh

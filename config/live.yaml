@@ -32,6 +32,11 @@ body_generator:
     # Head poses between two model frames (60 / 90 Hz heads) get the newest body carried with the
     # head at once, instead of waiting a period for the next frame's window.
     carry_ahead: 0.75
+    # At most 150 bodies a second: a head stream faster than that (250 Hz trackers, a 1 kHz
+    # trajectory) gets a body in every 1/150 s slot of its stamps, the rest counted as skips
+    # (`skipped: head pose above max_body_rate_hz`); 30-120 Hz heads get one for every pose.
+    # Without it a 250 Hz head outran the generator on 2 cores (README, readers drained).
+    max_body_rate_hz: 150.0
     # Windows that come while one is generated give way to the newest (counted on /diagnostics
     # as "superseded by a newer window"): live windows overlap, so it answers their frames, and
     # a busy moment costs a window instead of queueing latency (60 Hz on 2 cores, same machine

@@ -122,6 +122,10 @@ class BodyStream:
     # Live: head poses that arrived in a burst this much later than usual get no body, nor does a
     # window ending at one (inference/body_catch_up.py); 0: off.
     catch_up_lag_s: float = 0.0
+    # At most this many bodies a second (0: one for every head pose): above it a head pose in
+    # the same 1 / max_body_rate_hz slot of time as the last body gets none (a skip), so a
+    # 250 Hz - 1 kHz head stream costs what this rate costs instead of outrunning the node.
+    max_body_rate_hz: float = 0.0
     _catch_up: BodyCatchUp = field(init=False)
     _late: set[int] = field(default_factory=set, init=False)  # stamps of late head poses held
     _heads: list[HeadPose] = field(default_factory=list, init=False)  # stamp order
@@ -311,6 +315,10 @@ class BodyStream:
             if pose.stamp_ns < first_covered:
                 events.skips.append("head pose no window answered (the imputer reset)")
                 continue
+            if self._same_slot(pose.stamp_ns):
+                events.skips.append("head pose above max_body_rate_hz")
+                self._published_ns = pose.stamp_ns
+                continue
             k = int(np.searchsorted(mids, pose.stamp_ns, side="left"))
             relative = bodies.joints_m[k] - bodies.joints_m[k, skeleton.HEAD]
             if self.smoothing is not None:
@@ -324,6 +332,13 @@ class BodyStream:
             events.bodies.append(body)
             self._published_ns = pose.stamp_ns
             self._last_body = body
+
+    def _same_slot(self, stamp_ns: int) -> bool:
+        if self.max_body_rate_hz <= 0 or self._last_body is None:
+            return False
+        slot_ns = 1e9 / self.max_body_rate_hz  # slots on the stamps' time line, not per pose
+        last = self._last_body.stamp_ns
+        return stamp_ns >= last and stamp_ns // slot_ns == last // slot_ns
 
     def _measure(self, body: Body) -> None:
         last = self._last_body

@@ -99,6 +99,13 @@ class BodyGeneratorNode(AutostartLifecycleNode):
             "frames get the newest body carried with the head instead of waiting a period).",
             min_value=0.0, max_value=1.0,
         )  # fmt: skip
+        self.max_body_rate_hz = declare(
+            self, "max_body_rate_hz", 0.0,
+            "At most this many bodies a second; a head pose in the same 1/rate slot of time as "
+            "the last body gets none (counted as a skip): a 250 Hz - 1 kHz head stream then "
+            "costs what this rate costs (live.yaml: 150). 0: a body for every head pose.",
+            min_value=0.0,
+        )  # fmt: skip
         self.revise_frames = declare(
             self, "revise_frames", 0,
             "Diffusion: of the frames a window shares with the previous one, give the newest this "
@@ -234,6 +241,7 @@ class BodyGeneratorNode(AutostartLifecycleNode):
             self.max_pending_windows, self.max_head_wait_s, np.random.default_rng(self.seed),
             carry_ahead=self.carry_ahead, smoothing=self._smoothing(),
             chain_context=self.chain_context, catch_up_lag_s=self.catch_up_lag_s,
+            max_body_rate_hz=self.max_body_rate_hz,
         )  # fmt: skip
         self._generation = LatencyWindow(STATS_WINDOW_S)
         self.body_pub = self.create_lifecycle_publisher(BodyPose, self.output_topic, chain_qos())

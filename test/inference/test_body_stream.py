@@ -72,6 +72,39 @@ def test_every_head_pose_at_60_hz_gets_a_body_carried_with_the_head() -> None:
     assert gen.calls[0][0] is None and gen.calls[1] == (1, 20, (1, 40, 18))
 
 
+def test_a_head_stream_faster_than_max_body_rate_hz_gets_one_body_per_slot() -> None:
+    """250 Hz head poses, at most 150 bodies a second: one body in every 1/150 s slot of the
+    stamps, the rest skipped and counted; a 90 Hz stream under the same cap loses none."""
+    for rate_hz, cap in ((250.0, 150.0), (90.0, 150.0)):
+        stream = BodyStream(StandInGenerator(), OFFSETS_M, max_body_rate_hz=cap)
+        heads = [head(i, rate_hz) for i in range(int(rate_hz * 4))]
+        step = rate_hz / 30.0
+        frames = [heads[round(k * step)].stamp_ns for k in range(int(len(heads) / step))]
+        bodies, skips = [], []
+        frame_set, in_window = set(frames), []
+        for pose in heads:
+            ev = stream.add_head(pose)
+            bodies, skips = bodies + ev.bodies, skips + ev.skips
+            if pose.stamp_ns in frame_set:
+                in_window.append(pose.stamp_ns)
+                if len(in_window) % 20 == 0:
+                    ev = stream.add_window(window(in_window[-40:]))
+                    bodies, skips = bodies + ev.bodies, skips + ev.skips
+        answered = [b.stamp_ns for b in bodies]
+        slot = 1e9 / cap
+        slots = [a // slot for a in answered]
+        assert len(set(slots)) == len(slots)  # never two bodies in one slot
+        skipped = skips.count("head pose above max_body_rate_hz")
+        if rate_hz < cap:
+            assert skipped == 0 and answered == [h.stamp_ns for h in heads][: len(answered)]
+        else:
+            # every slot that held a head pose up to the last body has one, the rest skipped
+            held = {h.stamp_ns // slot for h in heads if h.stamp_ns <= answered[-1]}
+            assert set(slots) == held and skipped == sum(
+                1 for h in heads if h.stamp_ns <= answered[-1]) - len(answered)  # fmt: skip
+            assert 0.55 < len(answered) / sum(h.stamp_ns <= answered[-1] for h in heads) < 0.65
+
+
 def test_head_features_are_the_imputers() -> None:
     captured = []
 
