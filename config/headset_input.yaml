@@ -15,3 +15,7 @@ headset_input:
     calibration_s: 3.0          # stand still this long at the start (0: trust the tracking space)
     wearer_head_height_m: 1.6   # used when the tracking space has no floor (OpenXR LOCAL)
     align_forward: false
+    # At most 150 head poses a second go on (one per 1/150 s slot of their stamps, the rest
+    # counted as skips): the models run at 30 fps, and a 250 Hz head outran the body generator
+    # on 2 cores (README, readers drained). 30-120 Hz drivers pass whole. 0: every pose.
+    max_rate_hz: 150.0

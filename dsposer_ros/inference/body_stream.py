@@ -61,6 +61,7 @@ from dsposer_ros.inference.body_window import (
     window_head_features,
 )
 from dsposer_ros.signals.one_euro import OneEuroFilter
+from dsposer_ros.signals.rate_slots import RateSlots
 
 
 @dataclass(frozen=True)
@@ -127,6 +128,7 @@ class BodyStream:
     # 250 Hz - 1 kHz head stream costs what this rate costs instead of outrunning the node.
     max_body_rate_hz: float = 0.0
     _catch_up: BodyCatchUp = field(init=False)
+    _slots: RateSlots = field(init=False)
     _late: set[int] = field(default_factory=set, init=False)  # stamps of late head poses held
     _heads: list[HeadPose] = field(default_factory=list, init=False)  # stamp order
     _stamps: list[int] = field(default_factory=list, init=False)
@@ -142,6 +144,7 @@ class BodyStream:
 
     def __post_init__(self) -> None:
         self._catch_up = BodyCatchUp(self.catch_up_lag_s)
+        self._slots = RateSlots(self.max_body_rate_hz)
 
     @property
     def period_ns(self) -> int:
@@ -216,6 +219,7 @@ class BodyStream:
         self._published_ns = None
         self._last_body = None
         self._catch_up.reset()
+        self._slots.reset()
         self._late.clear()
         if self.smoothing is not None:
             self.smoothing.reset()
@@ -315,7 +319,7 @@ class BodyStream:
             if pose.stamp_ns < first_covered:
                 events.skips.append("head pose no window answered (the imputer reset)")
                 continue
-            if self._same_slot(pose.stamp_ns):
+            if not self._slots.take(pose.stamp_ns):
                 events.skips.append("head pose above max_body_rate_hz")
                 self._published_ns = pose.stamp_ns
                 continue
@@ -332,13 +336,6 @@ class BodyStream:
             events.bodies.append(body)
             self._published_ns = pose.stamp_ns
             self._last_body = body
-
-    def _same_slot(self, stamp_ns: int) -> bool:
-        if self.max_body_rate_hz <= 0 or self._last_body is None:
-            return False
-        slot_ns = 1e9 / self.max_body_rate_hz  # slots on the stamps' time line, not per pose
-        last = self._last_body.stamp_ns
-        return stamp_ns >= last and stamp_ns // slot_ns == last // slot_ns
 
     def _measure(self, body: Body) -> None:
         last = self._last_body

@@ -35,6 +35,7 @@ from dsposer_ros.ros.params import declare, steady_timer
 from dsposer_ros.ros.qos import chain_qos, sensor_qos
 from dsposer_ros.signals.conventions import CONVENTIONS, ConventionError, basis, to_rep103
 from dsposer_ros.signals.headset_calibration import HeadsetCalibration, calibrate
+from dsposer_ros.signals.rate_slots import RateSlots
 
 _HELD_MAX = 2000  # head poses held during calibration (~30 s at 60 Hz)
 
@@ -82,6 +83,13 @@ class HeadsetInputNode(Node):
         self.align_forward = declare(
             self, "align_forward", False, "Turn the world so the wearer starts facing +x."
         )
+        self.head_slots = RateSlots(declare(
+            self, "max_rate_hz", 0.0,
+            "Pass on at most this many head poses a second, one per 1/rate slot of their stamps "
+            "(the rest counted as skips), so a 250 Hz - 1 kHz driver costs the graph this rate; "
+            "headset_input.yaml: 150. 0: every head pose.",
+            min_value=0.0,
+        ))  # fmt: skip
         self.diagnostics = DiagnosticsReporter(self)
         self.hands_convention = self.hands_convention or self.convention
         try:
@@ -156,6 +164,9 @@ class HeadsetInputNode(Node):
             stamp, position, quat = checked_head_pose(msg)
         except InvalidInputError as err:
             self.diagnostics.drop(err.reason)
+            return
+        if not self.head_slots.take(stamp):
+            self.diagnostics.skip("head pose above max_rate_hz")
             return
         pos, q = to_rep103(position, quat, self.convention)
         if self.calibration is None:

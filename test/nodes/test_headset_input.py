@@ -94,6 +94,28 @@ def test_driver_streams_in_any_convention_give_the_same_input(
     assert np.abs((wrist - shift - walk.hand_positions)[vis]).max() < 1e-6
 
 
+def test_a_250_hz_driver_is_passed_on_at_max_rate_hz(tmp_path, rclpy_context) -> None:
+    """One head pose per 1/150 s slot of the stamps goes on, the rest are counted skips."""
+    probe = Probe(rclpy_context)
+    heads = probe.collect(PoseStamped, "/hmd/pose")
+    with ProcessGraph(tmp_path / "logs") as graph:
+        node = graph.start("headset_input", {"calibration_s": 0.0, "max_rate_hz": 150.0})
+        head = probe.publisher(PoseStamped, "/headset/head")
+        assert probe.wait_for_subscribers(), node.log()
+        stamps = [round(1.0e9 + i * 4e6) for i in range(250)]  # 250 Hz for a second
+        for t in stamps:
+            head.publish(_pose(t / 1e9, np.array([0.0, 0.0, 1.6]), np.array([0, 0, 0, 1.0])))
+            probe.spin_for(0.002)
+        slot = 1e9 / 150
+        expected = len({t // slot for t in stamps})
+        assert probe.spin_until(lambda: len(heads) >= expected, 20), node.log()
+        probe.spin_for(0.5)
+        assert node.popen.poll() is None
+    probe.close()
+    out = [stamp_ns(m.header.stamp) for m in heads]
+    assert len(out) == expected and len({t // slot for t in out}) == len(out)
+
+
 def test_check_input_tells_a_mis_converted_stream(tmp_path, rclpy_context, walk) -> None:
     probe = Probe(rclpy_context)
     head = probe.publisher(PoseStamped, "/check/head")
