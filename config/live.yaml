@@ -8,6 +8,10 @@ hand_detection:
     # lost in the reader (counted as lost before the node) instead of taken one by one, 1-2 ms
     # each on 2 busy cores, before the present (`dsposer soak`; README, bursts).
     queue_depth: 30
+    # Video mode: the detector works on the newest image; images it could not take in time are
+    # superseded (counted as such), not queued: on a 2-core VM where it did not keep up with 30
+    # images a second they waited 0.23-0.33 s in its reader (README, video mode).
+    video.queue_depth: 1
 imputation:
   ros__parameters:
     stride: 1

@@ -123,10 +123,13 @@ class HandDetectionNode(Node):
         self.pairing = HeadPairing(int(self.head_tolerance_s * 1e9), max_waiting=waiting)
         reliable = chain_qos()
         self.publisher = self.create_publisher(HandObservations, self.output_topic, reliable)
+        # In video mode each image's detection is a slow callback: the head reader is drained
+        # (docs/architecture.md) so images find their head poses. Not with hands from a topic:
+        # those readers wait 1-3 ms, and there the pairing wants the two streams interleaved.
         self.inputs = [
             subscribe_input(
                 self, PoseStamped, self.head_topic, self._on_head, sensor_qos(self.queue_depth),
-                self.diagnostics, sensor=True,
+                self.diagnostics, sensor=True, drain=self.mode == "video",
             )
         ]  # fmt: skip
         self._last_head_arrival = time.monotonic()

@@ -134,17 +134,20 @@ class VideoHandSource:
         self._load_model()
         self.info_input = subscribe_input(
             node, CameraInfo, info_topic, self._on_info, sensor_qos(), self.diagnostics,
-            sensor=True,
+            sensor=True, drain=True,
         )  # fmt: skip
+        # One image queued (live.yaml): the detector works on the newest, those it could not
+        # take in time are superseded, counted as such rather than as losses.
+        lost = "superseded by a newer image" if queue_depth == 1 else None
         if compressed:
             self.image_input = subscribe_input(
                 node, CompressedImage, f"{image_topic}/compressed", self._on_compressed,
-                image_qos(queue_depth), self.diagnostics, sensor=True,
+                image_qos(queue_depth), self.diagnostics, sensor=True, lost_reason=lost,
             )  # fmt: skip
         else:
             self.image_input = subscribe_input(
                 node, Image, image_topic, self._on_image, image_qos(queue_depth),
-                self.diagnostics, sensor=True,
+                self.diagnostics, sensor=True, lost_reason=lost,
             )  # fmt: skip
             _check_receive_buffer(self.diagnostics)
 
