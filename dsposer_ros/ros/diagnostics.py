@@ -46,6 +46,8 @@ STICKY_S = 5.0
 LOG_EVERY_S = 5.0
 # Rates and latency percentiles are over this much steady time.
 RATE_WINDOW_S = 5.0
+# A reader delay beyond this (or below 0) says the system clock stepped, not that input waited.
+MAX_READER_DELAY_S = 60.0
 
 
 class DiagnosticsReporter:
@@ -82,10 +84,12 @@ class DiagnosticsReporter:
         reader counts as `reader delay (ms) <topic>` and as part of the node's latency."""
         now = time.monotonic()
         header = getattr(msg, "header", None)
-        waited = max(time.time_ns() - received_ns, 0) / 1e9 if received_ns > 0 else 0.0
+        waited = (time.time_ns() - received_ns) / 1e9 if received_ns > 0 else 0.0
+        known = 0.0 <= waited < MAX_READER_DELAY_S  # a system clock stepped meanwhile: unknown
+        waited = waited if known else 0.0
         with self._meter_lock:
             self._inputs.setdefault(topic, RateMeter(RATE_WINDOW_S)).tick(now)
-            if received_ns > 0:
+            if received_ns > 0 and known:
                 self._reader_delay.setdefault(topic, LatencyWindow(RATE_WINDOW_S)).add(now, waited)
             if topic == self.latency_reference_topic and header is not None:
                 stamp = header.stamp
