@@ -100,7 +100,11 @@ def run_graph(
     diags = probe.collect(DiagnosticArray, "/diagnostics")
     imputed = probe.publisher(ImputedHandTrajectory, "/test/imputed")
     camera = EgocentricCamera()
-    video = {"mode": "video", "video.compressed": True,
+    # Readers deep enough for the whole bag: this test scores detection through the middleware,
+    # not whether the detector keeps up (125 ms a frame on 2 loaded cores, against 12 images a
+    # second: a 30-deep reader overflowed and lost a third of them; bench-graph --mode video
+    # measures keeping up).
+    video = {"mode": "video", "video.compressed": True, "video.queue_depth": 256,
              "video.camera_in_head": camera.camera_in_head.tolist()}  # fmt: skip
     frames = len(stamps)
     try:
@@ -150,14 +154,15 @@ def run_graph(
 
 
 def score(out: list[HandObservations], stamps: np.ndarray, share: np.ndarray, truth: np.ndarray,
-          heads: dict, label: str) -> None:
-    """Check one node's answers against the composited ground truth."""
+          heads: dict, label: str, counts: dict | None = None) -> None:
+    """Check one node's answers against the composited ground truth (`counts`: the node's last
+    /diagnostics values, shown when too few frames were answered)."""
     index = {int(s): i for i, s in enumerate(stamps)}
     answered = [m for m in out if stamp_ns(m.header.stamp) in index]
-    # best-effort images under load: nearly every frame must still be answered
-    # Sensor-data QoS may drop an image when the 2 cores are busy; the scores below are over the
-    # frames answered, so only a large loss would hide a problem.
-    assert len(answered) >= 0.75 * len(stamps), f"{label}: {len(answered)} of {len(stamps)}"
+    # Images are best effort: under load one may still be lost on the way (not in the reader,
+    # deep enough for the bag); the scores below are over the frames answered.
+    assert len(answered) >= 0.9 * len(stamps), \
+        f"{label}: {len(answered)} of {len(stamps)}; its /diagnostics: {counts}"
     camera = EgocentricCamera()
     found = np.zeros((len(stamps), 2), bool)
     asked = np.zeros(len(stamps), bool)
@@ -215,10 +220,10 @@ def test_video_mode_finds_the_composited_hands(tmp_path: Path, model_installed: 
     stamps, share, truth = read_hands_in_image(BAG)
     heads = head_poses(BAG)
     plain, guided, diags = run_graph(tmp_path, stamps, truth)
-    score(plain, stamps, share, truth, heads, "full-frame")
-    score(guided, stamps, share, truth, heads, "guided")
     last = {name: values(diagnostics_of(diags, name)[-1])
             for name in ("/hand_detection", "/hand_detection_guided")}
+    score(plain, stamps, share, truth, heads, "full-frame", last["/hand_detection"])
+    score(guided, stamps, share, truth, heads, "guided", last["/hand_detection_guided"])
     for name, v in last.items():
         print(f"{name}: {v.get('detection ms per frame')} ms per frame, "
               f"{v.get('guided: palm search skipped', 0)} frames skipped")
@@ -229,7 +234,7 @@ def test_video_mode_finds_the_composited_hands(tmp_path: Path, model_installed: 
     both = {stamp_ns(m.header.stamp) for m in guided} & {stamp_ns(m.header.stamp) for m in plain}
     seen = {label: sum(m.right.visible for m in out if stamp_ns(m.header.stamp) in both)
             for label, out in (("guided", guided), ("plain", plain))}  # fmt: skip
-    assert len(both) >= 0.75 * len(stamps), len(both)
+    assert len(both) >= 0.9 * len(stamps), len(both)
     assert seen["guided"] >= seen["plain"] - 3, seen
     # The stand-in puts both hands outside the image on most of the 13 hand-free frames, the
     # bag's first: those a loaded machine lost (best-effort images and head poses, first
