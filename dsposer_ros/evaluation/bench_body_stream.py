@@ -25,7 +25,7 @@ import numpy as np
 from dsposer_ros.bags.io import BagReader
 from dsposer_ros.evaluation.body_replay_report import body_metrics
 from dsposer_ros.inference.body_generator import default_offsets, load_body_generator
-from dsposer_ros.inference.body_stream import BodyStream, HeadPose, ImputedWindow
+from dsposer_ros.inference.body_stream import BodyEvents, BodyStream, HeadPose, ImputedWindow
 from dsposer_ros.inference.frame_sync import Frame, SlidingWindow
 from dsposer_ros.inference.imputer import HandTrajectoryImputer
 from dsposer_ros.resources import find_resource
@@ -99,23 +99,39 @@ def stream_inputs(
     return out  # fmt: skip
 
 
-def run_stream(stream: BodyStream, inputs: StreamInputs, drops: Counter | None = None,
-               supersede: float = 0.0) -> tuple[list, list[float]]:  # fmt: skip
+def run_stream(
+    stream: BodyStream, inputs: StreamInputs, drops: Counter | None = None,
+    supersede: float = 0.0, delay_ms: float = 0.0,
+) -> tuple[list, list[float]]:  # fmt: skip
     """The stream's bodies and generation times; its drops counted by reason into `drops` (a
     window that fails is dropped and later head poses wait for another: figures that look
     better with drops are not figures of the setting). `supersede`: this share of the windows
     (at random, seeded) never reaches the stream, as when a newer one replaces it in a queue of
-    one (the live node's window_queue_depth)."""
+    one (the live node's window_queue_depth). `delay_ms`: each window reaches the stream this
+    long (in head-stamp time) after its newest frame, as the imputer's and generator's latency
+    delays it in the graph; head poses go on arriving meanwhile."""
     bodies, seconds = [], []
     skip = np.random.default_rng(1).random(len(inputs.heads)) < supersede
+    delay_ns = round(delay_ms * 1e6)
+    waiting: list[ImputedWindow] = []
+
+    def take(events: BodyEvents) -> None:
+        nonlocal bodies, seconds
+        bodies += events.bodies
+        seconds += events.generation_s
+        if drops is not None:
+            drops.update(events.drops)
+
     for i, pose in enumerate(inputs.heads):
-        for events in [stream.add_head(pose)] + (
-            [stream.add_window(inputs.windows[i])] if i in inputs.windows and not skip[i] else []
-        ):
-            bodies += events.bodies
-            seconds += events.generation_s
-            if drops is not None:
-                drops.update(events.drops)
+        while waiting and int(waiting[0].stamps_ns[-1]) + delay_ns <= pose.stamp_ns:
+            take(stream.add_window(waiting.pop(0)))
+        take(stream.add_head(pose))
+        if i in inputs.windows and not skip[i]:
+            waiting.append(inputs.windows[i])
+        while waiting and int(waiting[0].stamps_ns[-1]) + delay_ns <= pose.stamp_ns:
+            take(stream.add_window(waiting.pop(0)))
+    for window in waiting:
+        take(stream.add_window(window))
     return bodies, seconds
 
 
@@ -153,9 +169,11 @@ def stream_quality(bodies: list, inputs: StreamInputs) -> dict:
 def bench(model: Path, bags: list[Path], blends: list[int], stride: int, head_rate_hz: int,
           threads: int, smoothings: list[str] = ("off",), revisions: list[int] = (0,),
           supersedes: list[float] = (0.0,), chain_context: bool = True,
-          seeds: int = 1, options: dict | None = None) -> dict:  # fmt: skip
+          seeds: int = 1, options: dict | None = None, delays_ms: list[float] = (0.0,),
+          carry_aheads: list[float] | None = None) -> dict:  # fmt: skip
     generator = load_body_generator(model, threads=threads, **(options or {}))
-    carry_ahead = 0.75 if stride == 1 else 0.5  # as config/live.yaml and the offline default
+    # as config/live.yaml and the offline default
+    carry_aheads = carry_aheads or [0.75 if stride == 1 else 0.5]
     offsets = default_offsets(generator.meta)
     inputs = [stream_inputs(b, head_rate_hz=head_rate_hz, stride=stride) for b in bags]
     result: dict = {
@@ -164,9 +182,9 @@ def bench(model: Path, bags: list[Path], blends: list[int], stride: int, head_ra
         "ground_truth_jump_cm": _stats(np.concatenate([_truth_jumps(i) for i in inputs]), 100),
         "chain_context": chain_context, "seeds": seeds, "options": options or {}, "blend": {},
     }  # fmt: skip
-    configs = [(b, sm, r, x) for r in revisions for b in blends for sm in smoothings
-               for x in supersedes]  # fmt: skip
-    for blend, smoothing, revise, supersede in configs:
+    configs = [(b, sm, r, x, d, c) for r in revisions for b in blends for sm in smoothings
+               for x in supersedes for d in delays_ms for c in carry_aheads]  # fmt: skip
+    for blend, smoothing, revise, supersede, delay, carry_ahead in configs:
         if hasattr(generator, "revise_frames"):
             generator.revise_frames = revise
         border, inside, seconds, errors, answered, heads = [], [], [], [], 0, 0
@@ -178,7 +196,7 @@ def bench(model: Path, bags: list[Path], blends: list[int], stride: int, head_ra
                                     rng=np.random.default_rng(seed), carry_ahead=carry_ahead,
                                     smoothing=parse_smoothing(smoothing),
                                     chain_context=chain_context)  # fmt: skip
-                bodies, secs = run_stream(stream, inp, drops, supersede)
+                bodies, secs = run_stream(stream, inp, drops, supersede, delay)
                 per_seed.append(stream_quality(bodies, inp))
                 border += stream.border_jumps_m
                 inside += stream.inside_jumps_m
@@ -194,10 +212,13 @@ def bench(model: Path, bags: list[Path], blends: list[int], stride: int, head_ra
         key = str(blend) if smoothing == "off" else f"{blend} smoothing {smoothing}"
         key += f" revise {revise}" if len(revisions) > 1 or revise else ""
         key += f" supersede {supersede:g}" if len(supersedes) > 1 or supersede else ""
+        key += f" delay {delay:g} ms" if len(delays_ms) > 1 or delay else ""
+        key += f" carry_ahead {carry_ahead:g}" if len(carry_aheads) > 1 else ""
         result["blend"][key] = {
             "border_jump_cm": _stats(border, 100), "inside_jump_cm": _stats(inside, 100),
             "generate_ms": _stats(seconds, 1000), "mpjpe_cm": 100 * float(np.mean(errors)),
             "bodies": answered, "head_poses": heads, "drops": dict(drops),
+            "delay_ms": delay, "carry_ahead": carry_ahead,
             # per bag: jitter depends on the motion, so the ratio to the truth's is the figure
             "stream": {b.name: q for b, q in zip(bags, quality, strict=True)},
         }  # fmt: skip
@@ -210,6 +231,8 @@ def _options(a: argparse.Namespace) -> dict:
         out["samples"] = a.samples
     if a.expected:
         out["decode_expected"] = True
+    if a.refine:
+        out["refine"] = True
     return {**out, "coupled_sampling": True} if a.coupled else out
 
 
@@ -227,6 +250,11 @@ def main(argv: list[str] | None = None) -> int:
                    help='"off" or MIN_CUTOFF_HZ:BETA of the output One Euro filter (repeatable)')
     p.add_argument("--supersede", type=float, action="append", default=None,
                    help="share of windows replaced by the next before the stream (repeatable)")
+    p.add_argument("--delay-ms", type=float, action="append", default=None,
+                   help="windows reach the stream this long after their newest frame (repeatable)")
+    p.add_argument("--carry-ahead", type=float, action="append", default=None,
+                   help="BodyStream.carry_ahead in model periods (repeatable; default 0.75 at "
+                        "stride 1, else 0.5)")
     p.add_argument("--no-context", action="store_true",
                    help="generate every window afresh (BodyStream.chain_context False)")
     p.add_argument("--seeds", type=int, default=1, help="generator draws per bag (mean)")
@@ -237,6 +265,7 @@ def main(argv: list[str] | None = None) -> int:
                    help="samples averaged (default: the model's)")  # fmt: skip
     p.add_argument("--expected", action="store_true",
                    help="publish the expected codes' decoding (decode_expected)")
+    p.add_argument("--refine", action="store_true", help="the body refiner on (refine)")
     p.add_argument("--out", type=Path, default=None, help="also write the JSON here")
     a = p.parse_args(argv)
     model = a.model or find_resource("models/body_generator")
@@ -244,7 +273,8 @@ def main(argv: list[str] | None = None) -> int:
     started = time.monotonic()
     result = bench(model, bags, a.blend or [0, 5], a.stride, a.head_rate, a.threads,
                    a.smoothing or ["off"], a.revise or [0], a.supersede or [0.0],
-                   not a.no_context, a.seeds, _options(a))
+                   not a.no_context, a.seeds, _options(a), a.delay_ms or [0.0],
+                   a.carry_ahead)
     result["wall_s"] = round(time.monotonic() - started, 1)
     print(f"{'blend':>5} {'border jump cm p50/p95/max':>28} {'inside jump cm p50/p95/max':>28} "
           f"{'generate ms p50/p95':>20} {'MPJPE cm':>9}  jitter / truth per bag")  # fmt: skip
