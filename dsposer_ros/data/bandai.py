@@ -121,8 +121,27 @@ def iter_bvh_texts(source: Path) -> Iterator[tuple[str, str]]:
 
 
 def _source_stamp(source: Path) -> str:
-    st = source.stat()
-    return hashlib.sha256(f"{source.name}:{st.st_size}:{int(st.st_mtime)}".encode()).hexdigest()[:8]
+    """An archive's content hash (0.2 s for the three Bandai archives): a copy, a re-download or
+    a re-mounted share gives the files new times, and a stamp of times sent every session's first
+    corpus use through minutes of parsing. A folder of BVH files: their names, sizes and times."""
+    digest = hashlib.sha256(source.name.encode())
+    if source.is_dir():
+        for p in sorted(source.glob("**/*.bvh")):
+            st = p.stat()
+            digest.update(f"{p.relative_to(source)}:{st.st_size}:{int(st.st_mtime)}".encode())
+        return digest.hexdigest()[:8]
+    with source.open("rb") as f:
+        while chunk := f.read(1 << 20):
+            digest.update(chunk)
+    return digest.hexdigest()[:8]
+
+
+def _remove_stale_caches(fresh: Path) -> None:
+    """A rebuilt cache replaces those of older contents of the same archive (each ~20-90 MB)."""
+    stem = fresh.name.rsplit("-", 1)[0]
+    for old in fresh.parent.glob(f"{stem}-*.npz"):
+        if old != fresh and old.name.rsplit("-", 1)[0] == stem:
+            old.unlink(missing_ok=True)
 
 
 def cache_file(source: Path, mapping: SkeletonMapping, cache_dir: str | Path | None = None) -> Path:
@@ -222,6 +241,7 @@ def load_corpus(
             start = time.perf_counter()
             build_source_cache(source, m, path, progress=progress)
             print(f"built {path.name} in {time.perf_counter() - start:.1f} s")
+            _remove_stale_caches(path)
         try:
             with np.load(path, allow_pickle=False) as z:
                 parts.append({k: z[k] for k in z.files})

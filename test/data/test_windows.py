@@ -1,6 +1,7 @@
 """Windows, takes, splits and the cache, on a small synthetic archive in the Bandai layout."""
 
 import io
+import os
 import tarfile
 from pathlib import Path
 
@@ -120,3 +121,21 @@ def test_splits_are_disjoint_and_cache_is_reused(archive: Path, monkeypatch) -> 
 def test_too_short_window_gives_none(archive: Path) -> None:
     w = windows.load_windows("test", window=FRAMES + 1, cache_dir=archive)
     assert len(w) == 0 and w.head.shape == (0, FRAMES + 1, 18)
+
+
+def test_the_cache_follows_the_archive_content_not_its_times(archive: Path) -> None:
+    source = next((archive.parent / "data").glob("*.tar.xz"))
+    bandai.load_corpus(cache_dir=archive, progress=False)
+    first = sorted((archive / "bandai").glob("*.npz"))
+    assert len(first) == 1
+    os.utime(source, (1_000_000_000, 1_000_000_000))  # copied, re-mounted: new times
+    assert bandai.cache_file(source, bandai.load_mapping("bandai"), archive) == first[0]
+    with tarfile.open(source, "r:xz") as tar:  # other content: one take fewer
+        kept = [(m, tar.extractfile(m).read()) for m in tar.getmembers()][:-1]
+    with tarfile.open(source, "w:xz", preset=0) as tar:
+        for member, blob in kept:
+            tar.addfile(member, io.BytesIO(blob))
+    rebuilt = bandai.cache_file(source, bandai.load_mapping("bandai"), archive)
+    assert rebuilt != first[0]
+    bandai.load_corpus(cache_dir=archive, progress=False)
+    assert sorted((archive / "bandai").glob("*.npz")) == [rebuilt]  # the stale one removed
