@@ -15,9 +15,10 @@ demo: setup
 lint: setup
 	$(BIN)/ruff check .
 
-# The set-up prepares the hand model, so its tests must run, not skip.
+# The set-up prepares the hand model, so its tests must run, not skip. The slowest tests are
+# listed at the end, so a CI log shows where the suite's time goes.
 test: lint
-	DSPOSER_REQUIRE_HAND_MODEL=1 $(BIN)/python -m pytest -q
+	DSPOSER_REQUIRE_HAND_MODEL=1 $(BIN)/python -m pytest -q --durations=15
 
 clean:
 	rm -rf out build
