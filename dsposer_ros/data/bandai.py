@@ -140,7 +140,8 @@ def _remove_stale_caches(fresh: Path) -> None:
     """A rebuilt cache replaces those of older contents of the same archive (each ~20-90 MB)."""
     stem = fresh.name.rsplit("-", 1)[0]
     for old in fresh.parent.glob(f"{stem}-*.npz"):
-        if old != fresh and old.name.rsplit("-", 1)[0] == stem:
+        # another process's cache in the making (NAME.PID.tmp.npz) is not stale
+        if old != fresh and old.name.rsplit("-", 1)[0] == stem and ".tmp." not in old.name:
             old.unlink(missing_ok=True)
 
 
@@ -175,7 +176,7 @@ def build_source_cache(
     if not names:
         raise DataError(f"{source}: no readable takes")
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_suffix(".tmp.npz")
+    tmp = out.with_name(f"{out.stem}.{os.getpid()}.tmp.npz")  # two builders never share one
     lengths_a = np.asarray(lengths, dtype=np.int64)
     np.savez(
         tmp,

@@ -137,5 +137,8 @@ def test_the_cache_follows_the_archive_content_not_its_times(archive: Path) -> N
             tar.addfile(member, io.BytesIO(blob))
     rebuilt = bandai.cache_file(source, bandai.load_mapping("bandai"), archive)
     assert rebuilt != first[0]
+    building = rebuilt.with_name(f"{rebuilt.stem}.999999.tmp.npz")  # another process's build
+    building.write_bytes(b"")
     bandai.load_corpus(cache_dir=archive, progress=False)
-    assert sorted((archive / "bandai").glob("*.npz")) == [rebuilt]  # the stale one removed
+    assert sorted((archive / "bandai").glob("*.npz")) == sorted([rebuilt, building])
+    # the stale cache removed, the other build left alone
