@@ -122,14 +122,16 @@ def run_stream(
         if drops is not None:
             drops.update(events.drops)
 
-    for i, pose in enumerate(inputs.heads):
-        while waiting and int(waiting[0].stamps_ns[-1]) + delay_ns <= pose.stamp_ns:
+    def deliver_due(now_ns: int) -> None:
+        while waiting and int(waiting[0].stamps_ns[-1]) + delay_ns <= now_ns:
             take(stream.add_window(waiting.pop(0)))
+
+    for i, pose in enumerate(inputs.heads):
+        deliver_due(pose.stamp_ns)  # windows that arrived before this head pose
         take(stream.add_head(pose))
         if i in inputs.windows and not skip[i]:
             waiting.append(inputs.windows[i])
-        while waiting and int(waiting[0].stamps_ns[-1]) + delay_ns <= pose.stamp_ns:
-            take(stream.add_window(waiting.pop(0)))
+        deliver_due(pose.stamp_ns)  # with no delay, a window comes right after its head pose
     for window in waiting:
         take(stream.add_window(window))
     return bodies, seconds
