@@ -18,6 +18,8 @@
     catch_up_max_skip: 10         # windows left out in a row at most while catching up
     interpolation_blend: true     # blend the network's mean with interpolation by their variances
                                   # (where the model has a fitted blend); false: the network alone
+    observation_check: true       # where a hand was seen in 2+ runs, check the blend's variances on
+                                  # every second run hidden (one more batch row); false: as fitted
     head_regressor_blend: false   # true: hands unseen in the window lean on a head-only regressor;
                                   # better on the Bandai test datasets, worse on held-out styles
                                   # (models/hand_imputer/model_card.md)

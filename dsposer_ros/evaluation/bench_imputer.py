@@ -54,6 +54,13 @@ def bench(imp: HandTrajectoryImputer, runs: int, warmup: int) -> dict[str, dict[
     res = {}
     cases = [("onnx_session", lambda: imp.session.run(None, feed)),
              ("impute", lambda: imp.impute(head, hands, vis))]
+    if imp.blend is not None and imp.blend.check_prior_runs is not None:
+        # seen twice: the observation check hides the second run and runs the model again
+        vis2 = vis.copy()
+        vis2[4:8, 1] = True
+        hands2 = hands.copy()
+        hands2[4:8, 1, :3] = head[4:8, 12:15] + np.array([0.45, -0.15, -0.15])
+        cases.append(("impute_seen_twice", lambda: imp.impute(head, hands2, vis2)))
     if imp.head_blend is not None:  # what the opt-in blend costs (the left hand is never seen)
         cases.append(("impute_without_head_blend",
                       lambda: imp.impute(head, hands, vis, head_blend=False)))

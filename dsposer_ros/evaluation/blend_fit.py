@@ -9,6 +9,9 @@ strengths k by the invisible-frame position error pooled over the regimes' frame
 scale pools them the same way). The best k is kept only if it beats the network alone;
 otherwise the model gets no blend. --write stores `interpolation_blend` (tables, speed edges, k)
 and `interpolation_blend_fit` (grid, source) in the model's JSON. Never fitted on a test subset.
+--observation-check RUNS gives the blend the per-window check of inference.observation_check
+with RUNS pseudo-runs (its k stays the one fitted without it) and reports val with and without;
+with --check-only the model's blend and fit report are kept and only the check is added.
 """
 
 from __future__ import annotations
@@ -87,6 +90,26 @@ def fit_blend(imp: HandTrajectoryImputer, val, regimes: tuple[str, ...] = REGIME
     return (InterpolationBlend(table, best_k, speed_edges) if best < base else None), report
 
 
+def check_report(imp: HandTrajectoryImputer, val, blend: InterpolationBlend,
+                 regimes: tuple[str, ...]) -> dict:
+    """Val invisible-frame error by regime of the blend without and with its observation check
+    (the same seed as the fit)."""
+    plain = InterpolationBlend(blend.variance_m2, blend.strength, blend.speed_edges_m)
+    out: dict[str, dict[str, float]] = {"without_check_cm": {}, "with_check_cm": {}}
+    kept = imp.blend
+    try:
+        for r in regimes:
+            vis = regime_visibility(r, val, seed=1)
+            for key, b in (("without_check_cm", plain), ("with_check_cm", blend)):
+                imp.blend = b
+                mean = run_imputer(imp, val.head, val.hands, vis).mean
+                out[key][r] = float(position_error_cm(mean[..., POS], val.hands[..., POS])
+                                    [~vis].mean())
+    finally:
+        imp.blend = kept
+    return {"check_prior_runs": blend.check_prior_runs, **out}
+
+
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description="Fit the imputer's interpolation blend on val.")
     p.add_argument("--model", type=Path, default=Path("models/hand_imputer"))
@@ -94,11 +117,29 @@ def main(argv: list[str] | None = None) -> None:
     add_window_arguments(p)
     p.add_argument("--speed-edges", type=float, nargs="*", default=list(SPEED_EDGES_M),
                    help="hand speed bucket edges, m per frame (none: gap geometry only)")
+    p.add_argument("--observation-check", type=float, default=None, metavar="RUNS",
+                   help="give the blend the observation check with this many pseudo-runs")
+    p.add_argument("--check-only", action="store_true",
+                   help="keep the model's fitted blend and only add --observation-check to it")
     p.add_argument("--write", action="store_true", help="store the blend in the model's JSON")
     args = p.parse_args(argv)
     imp = HandTrajectoryImputer.from_directory(args.model)
-    blend, report = fit_blend(imp, load_subset("val", imp, args), tuple(args.regimes),
-                              speed_edges=tuple(args.speed_edges))
+    val = load_subset("val", imp, args)
+    if args.check_only:
+        if imp.blend is None:
+            raise SystemExit(f"{args.model} has no interpolation blend to add the check to")
+        blend, report = imp.blend, dict(json.loads((args.model / JSON_NAME).read_text())
+                                        ["interpolation_blend_fit"])
+    else:
+        blend, report = fit_blend(imp, val, tuple(args.regimes),
+                                  speed_edges=tuple(args.speed_edges))
+    if blend is not None and args.observation_check is not None:
+        blend = InterpolationBlend(blend.variance_m2, blend.strength, blend.speed_edges_m,
+                                   args.observation_check)
+        report["observation_check"] = check_report(imp, val, blend, tuple(args.regimes))
+        for key, by in report["observation_check"].items():
+            if isinstance(by, dict):
+                print(f"{key}: " + "  ".join(f"{r} {e:.2f}" for r, e in by.items()))
     for g in report["grid"]:
         print(f"k {g['strength']:7.2f}: {g['pooled_cm']:.3f} cm  " + "  ".join(
             f"{r} {e:.2f}" for r, e in g["by_regime_cm"].items()))

@@ -15,7 +15,9 @@ interpolation; the observed-frame error (median, p99, max); +-1 / 2 sigma covera
 variance on invisible position coordinates (with the variance scale or calibration in use).
 Where the model has an interpolation blend, `model` is what it publishes and
 `model_without_blend` the network alone; where it has a head-regressor blend,
-`model_without_head_blend` is it with the interpolation blend only.
+`model_without_head_blend` is it with the interpolation blend only; where the interpolation
+blend has an observation check (inference.observation_check), `model_without_check` is the
+published mean without it.
 """
 
 from __future__ import annotations
@@ -99,10 +101,11 @@ def run_imputer(
     batch: int = 256,
     blend: bool = True,
     head_blend: bool = True,
+    check: bool = True,
 ) -> ImputedHands:
     parts = [
         imp.impute_batch(head[i : i + batch], hands[i : i + batch], vis[i : i + batch],
-                         blend=blend, head_blend=head_blend)
+                         blend=blend, head_blend=head_blend, check=check)
         for i in range(0, head.shape[0], batch)
     ]
     return ImputedHands(
@@ -170,6 +173,10 @@ def evaluate_cell(
         raw = run_imputer(imp, w.head, w.hands, vis, blend=False, head_blend=False)
         errs["model_without_blend"] = position_error_cm(raw.mean[..., POS], truth)
         near_methods.append("model_without_blend")
+    if getattr(getattr(imp, "blend", None), "check_prior_runs", None) is not None:
+        plain = run_imputer(imp, w.head, w.hands, vis, check=False)  # what the check adds
+        errs["model_without_check"] = position_error_cm(plain.mean[..., POS], truth)
+        near_methods.append("model_without_check")
     if getattr(imp, "head_blend", None) is not None:  # what the head-regressor blend adds
         mid = run_imputer(imp, w.head, w.hands, vis, head_blend=False)
         errs["model_without_head_blend"] = position_error_cm(mid.mean[..., POS], truth)

@@ -259,8 +259,10 @@ def _f(x: float, pct: bool = False) -> str:
 
 
 def cells_markdown(cells: list[dict]) -> list[str]:
-    # the blends' columns, where the model has them: the network alone, without the head blend
+    # the blends' columns, where the model has them: the network alone, without the
+    # observation check, without the head blend
     extras = [(k, label) for k, label in (("model_without_blend", "w/o blend"),
+                                          ("model_without_check", "w/o check"),
                                           ("model_without_head_blend", "w/o head blend"))
               if any(k in c["invisible_cm"] for c in cells)]
     head = "".join(f" {label} |" for _, label in extras)
@@ -288,7 +290,8 @@ def to_markdown(m: dict) -> str:
              "Hand position error (cm) on frames the hand was not seen, per subset and "
              "visibility regime. `head-only`: a learned regressor of the hands from the head "
              "window alone; `w/o blend`: the network without the interpolation blend (where "
-             "the model has one); `w/o head blend`: the model without the blend with the "
+             "the model has one); `w/o check`: the model without the blend's observation "
+             "check (where it has one); `w/o head blend`: the model without the blend with the "
              "head-only regressor (where it has one); `model / best`: the model's error over "
              "the best baseline's; "
              "`near obs.`: invisible frames at most 3 frames from an observation; `observed`: "

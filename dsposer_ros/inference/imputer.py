@@ -27,17 +27,24 @@ from dsposer_ros.inference.hand_window import (
     CanonicalFrame,
     CanonicalisationConfig,
     Normalisation,
+    canonical_frame,
     hand_dim,
     pad_window,
     prepare_model_inputs,
     restore_outputs,
 )
 from dsposer_ros.inference.head_regressor_blend import HeadRegressorBlend
-from dsposer_ros.inference.interpolation_blend import InterpolationBlend
+from dsposer_ros.inference.interpolation_blend import InterpolationBlend, gap_geometry
+from dsposer_ros.inference.observation_check import (
+    check_visibility,
+    run_index,
+    variance_scales,
+)
 from dsposer_ros.inference.providers import create_session
 from dsposer_ros.inference.variance_calibration import VarianceCalibration, scale_factor
 
 ONNX_NAME = "hand_imputer.onnx"
+POS = slice(0, 3)
 JSON_NAME = "hand_imputer.json"
 FORMAT_MAE = 1  # the paper's MAE: head, hands, visible
 FORMAT_RESIDUAL = 2  # residual around a training-free prior: + prior, gap (inference.hand_prior)
@@ -251,10 +258,11 @@ class HandTrajectoryImputer:
 
     def impute_batch(self, head: np.ndarray | None, hands: np.ndarray, visible: np.ndarray,
                      head_pose: np.ndarray | None = None, blend: bool = True,
-                     head_blend: bool = True) -> ImputedHands:
+                     head_blend: bool = True, check: bool = True) -> ImputedHands:
         """Batched impute: head (B, T, 18) [or head_pose (B, T, 7)], hands (B, T, 2, D),
         visible (B, T, 2) -> ImputedHands with (B, T, ...) arrays. blend=False leaves out the
-        interpolation blend, head_blend=False the head-regressor blend (where it was loaded)."""
+        interpolation blend, check=False only its observation check (inference.
+        observation_check), head_blend=False the head-regressor blend (where it was loaded)."""
         head = self._head_features(head, head_pose, batched=True)
         hands = np.asarray(hands, np.float64)
         visible = np.asarray(visible)
@@ -272,10 +280,22 @@ class HandTrajectoryImputer:
         if blend and self.blend is not None:
             prior = hand_prior(head, hands, vis_in, self.prior_offsets, self.canon.forward_axis)
         feed, frame = self.model_feed(head, hands, vis_in, prior)
-        member_mean, member_var = self._run(feed)
+        run_check = None
+        if check and prior is not None and self.blend.check_prior_runs is not None:
+            run_check = self._check_feed(head, hands, vis_in)
+        if run_check is None:
+            member_mean, member_var = self._run(feed)
+        else:  # one run for both: the check's windows ride in the same batch
+            member_mean, member_var = self._run(
+                {k: np.concatenate([v, run_check[2][k]]) for k, v in feed.items()})
+            b = head.shape[0]
+            run_check = (*run_check, member_mean[:, b:], member_var[:, b:])
+            member_mean, member_var = member_mean[:, :b], member_var[:, :b]
         mean, ale, epi = restore_outputs(member_mean, member_var, self.norm, frame)
         if prior is not None:  # on the raw variances, so the scale below leaves the mean alone
-            mean = self.blend.apply(mean, prior, vis_in, ale + epi, hands)
+            scales = (None if run_check is None
+                      else self._check_scales(head, hands, vis_in, run_check))
+            mean = self.blend.apply(mean, prior, vis_in, ale + epi, hands, scales)
         if head_blend and self.head_blend is not None:
             mean = self.head_blend.apply(mean, self.head_regressor.predict(head), vis_in)
         # the calibration (fitted on validation data, see evaluation.imputation) scales both
@@ -286,9 +306,38 @@ class HandTrajectoryImputer:
         return ImputedHands(mean=mean[:, n_pad:], aleatoric=ale[:, n_pad:],
                             epistemic=epi[:, n_pad:], observed=visible.astype(bool).copy())
 
+    def _check_feed(self, head: np.ndarray, hands: np.ndarray, visible: np.ndarray
+                    ) -> tuple | None:
+        """The observation check's windows (those with a run to hide): (rows, check
+        visibility, graph inputs, world-frame prior); None where no window has one."""
+        vis_c, hidden = check_visibility(visible)
+        rows = np.flatnonzero(hidden.any(axis=(-2, -1)))
+        if rows.size == 0:
+            return None
+        h, g, v = head[rows], hands[rows], vis_c[rows]
+        prior_c = hand_prior(h, g, v, self.prior_offsets, self.canon.forward_axis)
+        return rows, vis_c, self.model_feed(h, g, v, prior_c)[0], prior_c
+
+    def _check_scales(self, head: np.ndarray, hands: np.ndarray, visible: np.ndarray,
+                      check: tuple) -> tuple[np.ndarray, np.ndarray]:
+        """The blend's variance factors (B, 2) from the check's run (observation_check)."""
+        rows, vis_c, _, prior_c, member_mean, member_var = check
+        frame = canonical_frame(head[rows], self.canon.forward_axis, self.canon.subtract_z)
+        mean_c, ale_c, epi_c = restore_outputs(member_mean, member_var, self.norm, frame)
+        v = vis_c[rows]
+        hidden = visible[rows] & ~v
+        scale_m, scale_i = variance_scales(
+            hands[rows], hidden, run_index(visible[rows]), gap_geometry(v)[2],
+            mean_c, (ale_c + epi_c)[..., POS].mean(-1), prior_c,
+            self.blend.interpolation_variance(v, hands[rows]), self.blend.check_prior_runs)
+        ones = np.ones(visible.shape[:1] + visible.shape[-1:])
+        model_scale, interp_scale = ones.copy(), ones
+        model_scale[rows], interp_scale[rows] = scale_m, scale_i
+        return model_scale, interp_scale
+
     def impute(self, head: np.ndarray | None, hands: np.ndarray, visible: np.ndarray,
                head_pose: np.ndarray | None = None, blend: bool = True,
-               head_blend: bool = True) -> ImputedHands:
+               head_blend: bool = True, check: bool = True) -> ImputedHands:
         """Impute both hands over one window (world frame in, world frame out).
 
         head: (T, 18) head features [6D rot, 6D rot velocity, position m, velocity m/frame] as
@@ -297,7 +346,8 @@ class HandTrajectoryImputer:
         built (the first frame then has zero velocity). Give exactly one of the two.
         hands: (T, 2, D) hand vectors in the world frame (values of invisible frames ignored);
         visible: (T, 2) bool. T <= window. blend: the interpolation blend where the model has one
-        (inference.interpolation_blend); head_blend: the head-regressor blend where it was
+        (inference.interpolation_blend), check: its observation check where it has one
+        (inference.observation_check); head_blend: the head-regressor blend where it was
         loaded (inference.head_regressor_blend). Returns ImputedHands with (T, 2, D) arrays.
         """
         hands, visible = np.asarray(hands), np.asarray(visible)
@@ -306,7 +356,8 @@ class HandTrajectoryImputer:
                              f"{visible.shape} (use impute_batch for batches)")
         head_b = None if head is None else np.asarray(head)[None]
         pose_b = None if head_pose is None else np.asarray(head_pose)[None]
-        out = self.impute_batch(head_b, hands[None], visible[None], pose_b, blend, head_blend)
+        out = self.impute_batch(head_b, hands[None], visible[None], pose_b, blend, head_blend,
+                                check)
         return ImputedHands(out.mean[0], out.aleatoric[0], out.epistemic[0], out.observed[0])
 
     @staticmethod

@@ -11,7 +11,9 @@ was seen somewhere in the window the two estimates are combined by their varianc
 
     w = k v_interp / (k v_interp + v_model),   mean = w model + (1 - w) interpolation
 
-with one strength k chosen on validation (evaluation.blend_fit). v_model is the raw (unscaled)
+with one strength k chosen on validation (evaluation.blend_fit). Where the blend has an
+observation check (check_prior_runs, inference.observation_check), each window's own hidden
+observations scale v_model and v_interp first. v_model is the raw (unscaled)
 total variance averaged over the position coordinates, so refitting the variance scale does not
 move the mean. One weight per frame and hand applies to every dimension of the hand vector (the
 interpolated 6D rotation too). Observed frames and hands never seen in the window are unchanged.
@@ -78,6 +80,7 @@ class InterpolationBlend:
     variance_m2: np.ndarray  # (len(speed_edges_m) + 2 or 1, MAX_NEAREST + 1, MAX_SPAN + 1)
     strength: float
     speed_edges_m: tuple[float, ...] = ()
+    check_prior_runs: float | None = None  # None: no observation check
 
     def __post_init__(self) -> None:
         v = np.asarray(self.variance_m2, np.float64)
@@ -90,40 +93,60 @@ class InterpolationBlend:
             raise ValueError(f"speed_edges_m must increase, got {edges}")
         if not (np.isfinite(self.strength) and self.strength > 0):
             raise ValueError(f"strength must be > 0, got {self.strength}")
+        c = self.check_prior_runs
+        if c is not None and not (np.isfinite(c) and c > 0):
+            raise ValueError(f"check_prior_runs must be > 0 or absent, got {c}")
         object.__setattr__(self, "variance_m2", v)
         object.__setattr__(self, "speed_edges_m", edges)
 
     @classmethod
     def from_dict(cls, d: dict) -> InterpolationBlend:
+        check = d.get("check_prior_runs")
         return cls(np.asarray(d["variance_m2"], np.float64), float(d["strength"]),
-                   tuple(d.get("speed_edges_m", ())))
+                   tuple(d.get("speed_edges_m", ())), None if check is None else float(check))
 
     def to_dict(self) -> dict:
         return {"variance_m2": self.variance_m2.round(8).tolist(), "strength": self.strength,
-                "speed_edges_m": list(self.speed_edges_m)}
+                "speed_edges_m": list(self.speed_edges_m),
+                "check_prior_runs": self.check_prior_runs}
 
-    def model_weight(self, visible: np.ndarray, model_var: np.ndarray,
-                     hands: np.ndarray | None = None) -> np.ndarray:
-        """w (..., T, 2) in [0, 1]; 1 on observed frames and for hands not seen in the window.
-        model_var (..., T, 2, D): raw total variance, positions first; hands (..., T, 2, D): the
-        observations (needed where the table has speed buckets)."""
-        nearest, span, anchored = gap_geometry(visible)
+    def interpolation_variance(self, visible: np.ndarray,
+                               hands: np.ndarray | None = None) -> np.ndarray:
+        """k v_interp (..., T, 2): the table's variance per position coordinate times the
+        strength, for the gaps of visible (hands: the observations, where the table has speed
+        buckets)."""
+        nearest, span, _ = gap_geometry(visible)
         if self.speed_edges_m:
             if hands is None:
                 raise ValueError("this blend's table has speed buckets: pass the hands")
             bucket = edge_speed_bucket(hands, visible, self.speed_edges_m)
         else:
             bucket = np.zeros_like(nearest)
-        v_interp = self.strength * self.variance_m2[bucket, nearest, span]
+        return self.strength * self.variance_m2[bucket, nearest, span]
+
+    def model_weight(self, visible: np.ndarray, model_var: np.ndarray,
+                     hands: np.ndarray | None = None,
+                     scales: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+        """w (..., T, 2) in [0, 1]; 1 on observed frames and for hands not seen in the window.
+        model_var (..., T, 2, D): raw total variance, positions first; hands (..., T, 2, D): the
+        observations (needed where the table has speed buckets); scales: the observation
+        check's factors (..., 2) for the model's and interpolation's variances."""
+        anchored = gap_geometry(visible)[2]
+        v_interp = self.interpolation_variance(visible, hands)
         v_model = np.maximum(model_var[..., POS].mean(-1), 1e-12)
+        if scales is not None:
+            v_model = v_model * scales[0][..., None, :]
+            v_interp = v_interp * scales[1][..., None, :]
         w = v_interp / (v_interp + v_model)
         return np.where(anchored & ~visible, w, 1.0)
 
     def apply(self, mean: np.ndarray, interpolated: np.ndarray, visible: np.ndarray,
-              model_var: np.ndarray, hands: np.ndarray | None = None) -> np.ndarray:
+              model_var: np.ndarray, hands: np.ndarray | None = None,
+              scales: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
         """The blended mean (..., T, 2, D) from the model's mean, the interpolation (the prior,
-        same layout), the model's raw total variance and the observations."""
-        w = self.model_weight(visible, model_var, hands)[..., None]
+        same layout), the model's raw total variance, the observations and the observation
+        check's scales (where there was one)."""
+        w = self.model_weight(visible, model_var, hands, scales)[..., None]
         return w * mean + (1.0 - w) * interpolated
 
 

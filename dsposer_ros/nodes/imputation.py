@@ -107,6 +107,12 @@ class ImputationNode(AutostartLifecycleNode):
             "where the model has a fitted blend (inference/interpolation_blend.py); false: the "
             "network alone.",
         )  # fmt: skip
+        self.observation_check = declare(
+            self, "observation_check", True,
+            "Where a hand was seen in two or more runs of frames, check the blend's variances on "
+            "every second run hidden (inference/observation_check.py; one more batch row per "
+            "window): better on motions unlike the training data; false: the blend as fitted.",
+        )  # fmt: skip
         self.head_regressor_blend = declare(
             self, "head_regressor_blend", False,
             "Blend hands not seen in the window with the head-only regressor the model names "
@@ -207,8 +213,12 @@ class ImputationNode(AutostartLifecycleNode):
         self.diagnostics.set_value("model", str(path))
         self.diagnostics.set_value("window", length)
         blend = self.imputer.blend
+        checked = (self.observation_check and blend is not None
+                   and blend.check_prior_runs is not None)
         blend_note = ("none in this model" if blend is None else
-                      f"on (strength {blend.strength:.3g})" if self.interpolation_blend else "off")
+                      f"on (strength {blend.strength:.3g}"
+                      f"{', observation check' if checked else ''})"
+                      if self.interpolation_blend else "off")
         self.diagnostics.set_value("interpolation blend", blend_note)
         head_note = "on" if self.imputer.head_blend is not None else "off"
         self.diagnostics.set_value("head-regressor blend", head_note)
@@ -312,7 +322,8 @@ class ImputationNode(AutostartLifecycleNode):
         assert self.imputer is not None
         stamps, head, hands, visible = self.sliding.arrays()
         try:
-            result = self.imputer.impute(head, hands, visible, blend=self.interpolation_blend)
+            result = self.imputer.impute(head, hands, visible, blend=self.interpolation_blend,
+                                         check=self.observation_check)
         except DsposerError as err:
             self.diagnostics.drop("inference failed", str(err))
             return

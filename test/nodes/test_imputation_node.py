@@ -153,21 +153,24 @@ def test_an_execution_provider_this_machine_lacks_falls_back_to_the_cpu(
     assert "using the CPU" in node.log() and "active" in node.log()
 
 
-def test_the_interpolation_blend_is_a_parameter(tmp_path, rclpy_context, model_dir) -> None:
-    """The same inputs with the blend on and off: the same observations, variances and stamps,
-    different means between observations (the bundled model has a fitted blend), and the log
+def test_the_interpolation_blend_and_its_check_are_parameters(tmp_path, rclpy_context,
+                                                              model_dir) -> None:
+    """The same inputs with the blend on (with and without its observation check) and off: the
+    same observations, variances and stamps, different means between observations (the bundled
+    model has a fitted blend with a check; the left hand is seen in three runs), and the log
     names the setting."""
     probe = Probe(rclpy_context)
     heads = probe.publisher(PoseStamped, "/hmd/pose")
     hands = probe.publisher(HandObservations, "/hands/observations")
     out = probe.collect(ImputedHandTrajectory, "/hands/imputed")
     visible = [(i % 10 < 3, i % 7 == 0) for i in range(30)]
-    first: dict[bool, dict] = {}
-    for blend in (True, False):
+    first: dict[tuple[bool, bool], dict] = {}
+    for blend, check in ((True, True), (True, False), (False, True)):
         out.clear()
-        with ProcessGraph(tmp_path / f"logs_{blend}") as graph:
+        with ProcessGraph(tmp_path / f"logs_{blend}_{check}") as graph:
             node = graph.start("imputation", {"model_dir": str(model_dir),
-                                              "interpolation_blend": blend})
+                                              "interpolation_blend": blend,
+                                              "observation_check": check})
             assert probe.wait_for_subscribers(), node.log()
             for i in range(30):
                 heads.publish(head_msg(i))
@@ -175,14 +178,18 @@ def test_the_interpolation_blend_is_a_parameter(tmp_path, rclpy_context, model_d
                 probe.spin_for(0.005)
             assert probe.spin_until(lambda: len(out) >= 1, 20), node.log()
         assert f"interpolation blend {'on' if blend else 'off'}" in node.log()
-        first[blend] = imputed_trajectory_to_numpy(out[0])
-    on, off = first[True], first[False]
+        assert ("observation check" in node.log()) == (blend and check)
+        first[blend, check] = imputed_trajectory_to_numpy(out[0])
+    on, unchecked, off = first[True, True], first[True, False], first[False, True]
     assert np.array_equal(on["stamps_ns"], off["stamps_ns"])
     assert np.array_equal(on["observed"], off["observed"])
-    np.testing.assert_allclose(on["aleatoric"], off["aleatoric"], rtol=1e-6)
+    # the check's row rides in the same ONNX batch: float32 rounding may differ a little
+    np.testing.assert_allclose(on["aleatoric"], off["aleatoric"], rtol=1e-5)
+    np.testing.assert_allclose(on["aleatoric"], unchecked["aleatoric"], rtol=1e-5)
     obs = on["observed"]
     np.testing.assert_allclose(on["mean"][obs], off["mean"][obs], atol=1e-6)
     assert np.abs(on["mean"][~obs] - off["mean"][~obs]).max() > 1e-3
+    assert np.abs(on["mean"][~obs] - unchecked["mean"][~obs]).max() > 1e-4
 
 
 def test_the_head_regressor_blend_is_opt_in(tmp_path, rclpy_context, model_dir) -> None:

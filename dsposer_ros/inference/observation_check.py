@@ -1,0 +1,69 @@
+"""Check the imputer against interpolation on observations it was not shown (numpy only).
+
+The interpolation blend (inference.interpolation_blend) weighs the model against interpolation
+by their variances: the model's own, and interpolation's as measured on validation windows. Both
+were learnt on motions like the training data; on other motions (unseen content: dance,
+fighting) the model's variance stays small while its error grows, so the blend keeps trusting it
+and the result is worse than interpolating. The window itself can tell: where a hand was seen in
+two or more separate runs of frames, every second run is hidden, the model is run again, and on
+the hidden frames both estimates are compared with what was seen. Per window and hand, each
+method's squared error over its predicted variance, averaged per hidden run, gives a factor for
+its variance:
+
+    scale = (prior_runs + sum over hidden runs of mean(err^2 / var)) / (prior_runs + runs)
+
+(prior_runs pseudo-runs at the ratio 1: a window with no hidden run keeps the blend as fitted).
+Runs, not frames, are counted because a run's frames err together. Hidden runs with no
+observation left in the window are not counted.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+POS = slice(0, 3)
+
+
+def run_index(visible: np.ndarray) -> np.ndarray:
+    """1-based index of each visible frame's run of consecutive visible frames along axis -2 of
+    visible (..., T, 2); 0 on invisible frames."""
+    pad = np.zeros_like(visible[..., :1, :])
+    starts = visible & ~np.concatenate([pad, visible[..., :-1, :]], -2)
+    return np.where(visible, np.cumsum(starts, -2), 0)
+
+
+def check_visibility(visible: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The visibility of the check (the even-numbered runs hidden) and the hidden frames."""
+    runs = run_index(visible)
+    hidden = visible & (runs % 2 == 0)
+    return visible & ~hidden, hidden
+
+
+def variance_scales(hands: np.ndarray, hidden: np.ndarray, runs: np.ndarray, anchored: np.ndarray,
+                    model_mean: np.ndarray, model_var: np.ndarray,
+                    interp_mean: np.ndarray, interp_var: np.ndarray,
+                    prior_runs: float) -> tuple[np.ndarray, np.ndarray]:
+    """Factors (..., 2) for the model's and interpolation's variances from the check.
+
+    hands (..., T, 2, D) the observations; hidden (..., T, 2) the frames the check hid and runs
+    their run index (run_index of the full visibility); anchored (..., T, 2) frames of hands
+    still seen somewhere in the check's window; model_mean / interp_mean (..., T, 2, D) the
+    check's estimates; model_var / interp_var (..., T, 2) their variances per position
+    coordinate (m^2)."""
+    if prior_runs <= 0:
+        raise ValueError(f"prior_runs must be > 0, got {prior_runs}")
+    use = hidden & anchored
+    truth = hands[..., POS]
+    ratio_m = ((model_mean[..., POS] - truth) ** 2).mean(-1) / np.maximum(model_var, 1e-12)
+    ratio_i = ((interp_mean[..., POS] - truth) ** 2).mean(-1) / np.maximum(interp_var, 1e-12)
+    n_runs = np.zeros(use.shape[:-2] + use.shape[-1:])
+    sum_m, sum_i = n_runs.copy(), n_runs.copy()
+    for r in np.unique(runs[use]):
+        sel = use & (runs == r)
+        count = sel.sum(-2)
+        has = count > 0
+        n_runs += has
+        sum_m += np.where(sel, ratio_m, 0.0).sum(-2) / np.maximum(count, 1)
+        sum_i += np.where(sel, ratio_i, 0.0).sum(-2) / np.maximum(count, 1)
+    total = prior_runs + n_runs
+    return (prior_runs + sum_m) / total, (prior_runs + sum_i) / total
