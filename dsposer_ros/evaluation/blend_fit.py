@@ -10,7 +10,8 @@ scale pools them the same way). The best k is kept only if it beats the network 
 otherwise the model gets no blend. --write stores `interpolation_blend` (tables, speed edges, k)
 and `interpolation_blend_fit` (grid, source) in the model's JSON. Never fitted on a test subset.
 --observation-check RUNS gives the blend the per-window check of inference.observation_check
-with RUNS pseudo-runs (its k stays the one fitted without it) and reports val with and without;
+with RUNS pseudo-runs and each method's mean run ratio on val as its expected ratio (its k stays
+the one fitted without the check) and reports val with and without;
 with --check-only the model's blend and fit report are kept and only the check is added.
 """
 
@@ -90,6 +91,23 @@ def fit_blend(imp: HandTrajectoryImputer, val, regimes: tuple[str, ...] = REGIME
     return (InterpolationBlend(table, best_k, speed_edges) if best < base else None), report
 
 
+def fit_check_expected_ratio(imp: HandTrajectoryImputer, val, blend: InterpolationBlend,
+                             regimes: tuple[str, ...]) -> tuple[float, float]:
+    """The observation check's mean run ratio of the model and of interpolation on val, pooled
+    over the regimes' hidden runs (seed 1), with this blend's interpolation variances."""
+    kept, imp.blend = imp.blend, blend
+    try:
+        parts = [imp.check_ratios(val.head, val.hands, regime_visibility(r, val, seed=1))
+                 for r in regimes]
+    finally:
+        imp.blend = kept
+    ratio_m = np.concatenate([p[0] for p in parts])
+    ratio_i = np.concatenate([p[1] for p in parts])
+    if ratio_m.size == 0:
+        raise ValueError("no hidden runs in val to fit the observation check's ratios on")
+    return float(ratio_m.mean()), float(ratio_i.mean())
+
+
 def check_report(imp: HandTrajectoryImputer, val, blend: InterpolationBlend,
                  regimes: tuple[str, ...]) -> dict:
     """Val invisible-frame error by regime of the blend without and with its observation check
@@ -107,7 +125,8 @@ def check_report(imp: HandTrajectoryImputer, val, blend: InterpolationBlend,
                                     [~vis].mean())
     finally:
         imp.blend = kept
-    return {"check_prior_runs": blend.check_prior_runs, **out}
+    return {"check_prior_runs": blend.check_prior_runs,
+            "check_expected_ratio": list(blend.check_expected_ratio), **out}
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -136,6 +155,11 @@ def main(argv: list[str] | None = None) -> None:
     if blend is not None and args.observation_check is not None:
         blend = InterpolationBlend(blend.variance_m2, blend.strength, blend.speed_edges_m,
                                    args.observation_check)
+        expected = fit_check_expected_ratio(imp, val, blend, tuple(args.regimes))
+        blend = InterpolationBlend(blend.variance_m2, blend.strength, blend.speed_edges_m,
+                                   args.observation_check, expected)
+        print(f"observation check: mean run ratio on val, model {expected[0]:.3f}, "
+              f"interpolation {expected[1]:.3f}")
         report["observation_check"] = check_report(imp, val, blend, tuple(args.regimes))
         for key, by in report["observation_check"].items():
             if isinstance(by, dict):

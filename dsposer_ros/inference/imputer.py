@@ -38,6 +38,7 @@ from dsposer_ros.inference.interpolation_blend import InterpolationBlend, gap_ge
 from dsposer_ros.inference.observation_check import (
     check_visibility,
     run_index,
+    run_ratios,
     variance_scales,
 )
 from dsposer_ros.inference.providers import create_session
@@ -318,22 +319,44 @@ class HandTrajectoryImputer:
         prior_c = hand_prior(h, g, v, self.prior_offsets, self.canon.forward_axis)
         return rows, vis_c, self.model_feed(h, g, v, prior_c)[0], prior_c
 
-    def _check_scales(self, head: np.ndarray, hands: np.ndarray, visible: np.ndarray,
-                      check: tuple) -> tuple[np.ndarray, np.ndarray]:
-        """The blend's variance factors (B, 2) from the check's run (observation_check)."""
-        rows, vis_c, _, prior_c, member_mean, member_var = check
+    def _check_ratios(self, head: np.ndarray, hands: np.ndarray, visible: np.ndarray,
+                      run_check: tuple) -> tuple[np.ndarray, ...]:
+        """The check's run ratios (observation_check.run_ratios) of its windows' rows."""
+        rows, vis_c, _, prior_c, member_mean, member_var = run_check
         frame = canonical_frame(head[rows], self.canon.forward_axis, self.canon.subtract_z)
         mean_c, ale_c, epi_c = restore_outputs(member_mean, member_var, self.norm, frame)
         v = vis_c[rows]
-        hidden = visible[rows] & ~v
-        scale_m, scale_i = variance_scales(
-            hands[rows], hidden, run_index(visible[rows]), gap_geometry(v)[2],
+        return run_ratios(
+            hands[rows], visible[rows] & ~v, run_index(visible[rows]), gap_geometry(v)[2],
             mean_c, (ale_c + epi_c)[..., POS].mean(-1), prior_c,
-            self.blend.interpolation_variance(v, hands[rows]), self.blend.check_prior_runs)
-        ones = np.ones(visible.shape[:1] + visible.shape[-1:])
-        model_scale, interp_scale = ones.copy(), ones
-        model_scale[rows], interp_scale[rows] = scale_m, scale_i
+            self.blend.interpolation_variance(v, hands[rows]))
+
+    def _check_scales(self, head: np.ndarray, hands: np.ndarray, visible: np.ndarray,
+                      run_check: tuple) -> tuple[np.ndarray, np.ndarray]:
+        """The blend's variance factors (B, 2) from the check's run (observation_check)."""
+        scale_m, scale_i = variance_scales(*self._check_ratios(head, hands, visible, run_check),
+                                           self.blend.check_prior_runs,
+                                           self.blend.check_expected_ratio)
+        model_scale = np.ones(visible.shape[:1] + visible.shape[-1:])
+        interp_scale = model_scale.copy()
+        model_scale[run_check[0]], interp_scale[run_check[0]] = scale_m, scale_i
         return model_scale, interp_scale
+
+    def check_ratios(self, head: np.ndarray, hands: np.ndarray, visible: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray]:
+        """The observation check's ratios of every hidden run of these whole world-frame
+        windows (B, T_w, ...), the model's and interpolation's (flat arrays): what
+        evaluation.blend_fit averages on validation for check_expected_ratio."""
+        if self.blend is None:
+            raise ModelError("this model has no interpolation blend to check")
+        head = self._head_features(head, None, batched=True)
+        hands, visible = np.asarray(hands, np.float64), np.asarray(visible)
+        run_check = self._check_feed(head, hands, visible)
+        if run_check is None:
+            return np.zeros(0), np.zeros(0)
+        run_check = (*run_check, *self._run(run_check[2]))
+        ratio_m, ratio_i, has = self._check_ratios(head, hands, visible, run_check)
+        return ratio_m[has], ratio_i[has]
 
     def impute(self, head: np.ndarray | None, hands: np.ndarray, visible: np.ndarray,
                head_pose: np.ndarray | None = None, blend: bool = True,

@@ -81,6 +81,8 @@ class InterpolationBlend:
     strength: float
     speed_edges_m: tuple[float, ...] = ()
     check_prior_runs: float | None = None  # None: no observation check
+    # the check's mean ratios on validation (model, interpolation): see observation_check
+    check_expected_ratio: tuple[float, float] = (1.0, 1.0)
 
     def __post_init__(self) -> None:
         v = np.asarray(self.variance_m2, np.float64)
@@ -96,6 +98,10 @@ class InterpolationBlend:
         c = self.check_prior_runs
         if c is not None and not (np.isfinite(c) and c > 0):
             raise ValueError(f"check_prior_runs must be > 0 or absent, got {c}")
+        ratio = tuple(float(r) for r in self.check_expected_ratio)
+        if len(ratio) != 2 or not all(np.isfinite(r) and r > 0 for r in ratio):
+            raise ValueError(f"check_expected_ratio must be two numbers > 0, got {ratio}")
+        object.__setattr__(self, "check_expected_ratio", ratio)
         object.__setattr__(self, "variance_m2", v)
         object.__setattr__(self, "speed_edges_m", edges)
 
@@ -103,12 +109,14 @@ class InterpolationBlend:
     def from_dict(cls, d: dict) -> InterpolationBlend:
         check = d.get("check_prior_runs")
         return cls(np.asarray(d["variance_m2"], np.float64), float(d["strength"]),
-                   tuple(d.get("speed_edges_m", ())), None if check is None else float(check))
+                   tuple(d.get("speed_edges_m", ())), None if check is None else float(check),
+                   tuple(d.get("check_expected_ratio", (1.0, 1.0))))
 
     def to_dict(self) -> dict:
         return {"variance_m2": self.variance_m2.round(8).tolist(), "strength": self.strength,
                 "speed_edges_m": list(self.speed_edges_m),
-                "check_prior_runs": self.check_prior_runs}
+                "check_prior_runs": self.check_prior_runs,
+                "check_expected_ratio": list(self.check_expected_ratio)}
 
     def interpolation_variance(self, visible: np.ndarray,
                                hands: np.ndarray | None = None) -> np.ndarray:

@@ -10,9 +10,11 @@ the hidden frames both estimates are compared with what was seen. Per window and
 method's squared error over its predicted variance, averaged per hidden run, gives a factor for
 its variance:
 
-    scale = (prior_runs + sum over hidden runs of mean(err^2 / var)) / (prior_runs + runs)
+    scale = (prior_runs + sum over runs of mean(err^2 / var) / expected) / (prior_runs + runs)
 
-(prior_runs pseudo-runs at the ratio 1: a window with no hidden run keeps the blend as fitted).
+expected: that method's mean ratio on validation windows (fitted with the blend), so on data
+like them the factor is 1 on average; prior_runs pseudo-runs at 1: a window with no hidden run
+keeps the blend as fitted.
 Runs, not frames, are counted because a run's frames err together. Hidden runs with no
 observation left in the window are not counted.
 """
@@ -39,31 +41,44 @@ def check_visibility(visible: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return visible & ~hidden, hidden
 
 
-def variance_scales(hands: np.ndarray, hidden: np.ndarray, runs: np.ndarray, anchored: np.ndarray,
-                    model_mean: np.ndarray, model_var: np.ndarray,
-                    interp_mean: np.ndarray, interp_var: np.ndarray,
-                    prior_runs: float) -> tuple[np.ndarray, np.ndarray]:
-    """Factors (..., 2) for the model's and interpolation's variances from the check.
+def run_ratios(hands: np.ndarray, hidden: np.ndarray, runs: np.ndarray, anchored: np.ndarray,
+               model_mean: np.ndarray, model_var: np.ndarray,
+               interp_mean: np.ndarray, interp_var: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each hidden run's mean squared error over variance, for the model and interpolation,
+    and where there is such a run: three arrays (K, ..., 2), one row per run index.
 
     hands (..., T, 2, D) the observations; hidden (..., T, 2) the frames the check hid and runs
     their run index (run_index of the full visibility); anchored (..., T, 2) frames of hands
     still seen somewhere in the check's window; model_mean / interp_mean (..., T, 2, D) the
     check's estimates; model_var / interp_var (..., T, 2) their variances per position
-    coordinate (m^2)."""
-    if prior_runs <= 0:
-        raise ValueError(f"prior_runs must be > 0, got {prior_runs}")
+    coordinate (m^2). Hidden runs with nothing left to anchor them are not counted."""
     use = hidden & anchored
     truth = hands[..., POS]
     ratio_m = ((model_mean[..., POS] - truth) ** 2).mean(-1) / np.maximum(model_var, 1e-12)
     ratio_i = ((interp_mean[..., POS] - truth) ** 2).mean(-1) / np.maximum(interp_var, 1e-12)
-    n_runs = np.zeros(use.shape[:-2] + use.shape[-1:])
-    sum_m, sum_i = n_runs.copy(), n_runs.copy()
+    shape = (0, *use.shape[:-2], use.shape[-1])
+    out_m, out_i, has = [np.zeros(shape)], [np.zeros(shape)], [np.zeros(shape, bool)]
     for r in np.unique(runs[use]):
         sel = use & (runs == r)
-        count = sel.sum(-2)
-        has = count > 0
-        n_runs += has
-        sum_m += np.where(sel, ratio_m, 0.0).sum(-2) / np.maximum(count, 1)
-        sum_i += np.where(sel, ratio_i, 0.0).sum(-2) / np.maximum(count, 1)
-    total = prior_runs + n_runs
-    return (prior_runs + sum_m) / total, (prior_runs + sum_i) / total
+        count = np.maximum(sel.sum(-2), 1)
+        out_m.append((np.where(sel, ratio_m, 0.0).sum(-2) / count)[None])
+        out_i.append((np.where(sel, ratio_i, 0.0).sum(-2) / count)[None])
+        has.append(sel.any(-2)[None])
+    return np.concatenate(out_m), np.concatenate(out_i), np.concatenate(has)
+
+
+def variance_scales(ratio_m: np.ndarray, ratio_i: np.ndarray, has: np.ndarray,
+                    prior_runs: float, expected: tuple[float, float] = (1.0, 1.0)
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """Factors (..., 2) for the model's and interpolation's variances from run_ratios' arrays;
+    expected: each method's mean ratio on validation windows, so that on data like them the
+    factors are 1 on average."""
+    if prior_runs <= 0:
+        raise ValueError(f"prior_runs must be > 0, got {prior_runs}")
+    if not all(np.isfinite(e) and e > 0 for e in expected):
+        raise ValueError(f"expected ratios must be > 0, got {expected}")
+    n = prior_runs + has.sum(0)
+    sum_m = np.where(has, ratio_m / expected[0], 0.0).sum(0)
+    sum_i = np.where(has, ratio_i / expected[1], 0.0).sum(0)
+    return (prior_runs + sum_m) / n, (prior_runs + sum_i) / n

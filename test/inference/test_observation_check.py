@@ -14,6 +14,7 @@ from dsposer_ros.inference.interpolation_blend import MAX_NEAREST, MAX_SPAN, Int
 from dsposer_ros.inference.observation_check import (
     check_visibility,
     run_index,
+    run_ratios,
     variance_scales,
 )
 
@@ -50,20 +51,30 @@ def _case(model_err: float, interp_err: float):
 def test_scales_are_each_methods_error_over_its_variance_shrunk_to_one() -> None:
     # model: squared error 3e-4 / 3 coordinates = 1e-4 = its variance: ratio 1
     # interpolation: error 3x larger: squared 9x: ratio 9; one hidden run, one pseudo-run
-    model_scale, interp_scale = variance_scales(*_case(np.sqrt(3e-4), 3 * np.sqrt(3e-4)), 1.0)
+    ratio_m, ratio_i, has = run_ratios(*_case(np.sqrt(3e-4), 3 * np.sqrt(3e-4)))
+    assert has.shape == (1, 1, 2) and has[0, 0].tolist() == [True, False]
+    assert ratio_m[0, 0, 0] == pytest.approx(1.0) and ratio_i[0, 0, 0] == pytest.approx(9.0)
+    model_scale, interp_scale = variance_scales(ratio_m, ratio_i, has, 1.0)
     assert model_scale[0, 0] == pytest.approx(1.0)
     assert interp_scale[0, 0] == pytest.approx((1 + 9) / 2)
     assert model_scale[0, 1] == 1.0 and interp_scale[0, 1] == 1.0  # hand 1: nothing hidden
-    model_scale, _ = variance_scales(*_case(np.sqrt(3e-4), 0.0), 3.0)
+    # expected ratios: what validation windows give; a window like them is left as fitted
+    model_scale, interp_scale = variance_scales(ratio_m, ratio_i, has, 1.0, expected=(1.0, 9.0))
+    assert model_scale[0, 0] == pytest.approx(1.0) and interp_scale[0, 0] == pytest.approx(1.0)
+    model_scale, _ = variance_scales(ratio_m, ratio_i, has, 3.0)
     assert model_scale[0, 0] == pytest.approx(1.0)
     with pytest.raises(ValueError, match="prior_runs"):
-        variance_scales(*_case(0.0, 0.0), 0.0)
+        variance_scales(ratio_m, ratio_i, has, 0.0)
+    with pytest.raises(ValueError, match="expected"):
+        variance_scales(ratio_m, ratio_i, has, 1.0, expected=(0.0, 1.0))
 
 
 def test_a_hidden_run_with_nothing_left_to_anchor_it_is_not_counted() -> None:
     hands, hidden, runs, anchored, model, var, interp, _ = _case(1.0, 1.0)
-    model_scale, interp_scale = variance_scales(hands, hidden, runs, np.zeros_like(anchored),
-                                                model, var, interp, var, 1.0)
+    ratio_m, ratio_i, has = run_ratios(hands, hidden, runs, np.zeros_like(anchored),
+                                       model, var, interp, var)
+    assert not has.any()
+    model_scale, interp_scale = variance_scales(ratio_m, ratio_i, has, 1.0)
     assert (model_scale == 1).all() and (interp_scale == 1).all()
 
 
@@ -81,10 +92,14 @@ def test_scales_move_the_weight_towards_the_method_that_did_better() -> None:
     np.testing.assert_allclose(worse_interp[0, 1:5, 0], 4 / 5)
     assert (worse_model[0, [0, 5], 0] == 1).all() and (worse_model[0, :, 1] == 1).all()
     assert InterpolationBlend.from_dict(blend.to_dict()).check_prior_runs == 1.0
+    other = {**blend.to_dict(), "check_expected_ratio": [0.5, 0.25]}
+    assert InterpolationBlend.from_dict(other).check_expected_ratio == (0.5, 0.25)
     assert InterpolationBlend.from_dict({"variance_m2": np.ones(SHAPE).tolist(),
                                          "strength": 1.0}).check_prior_runs is None
     with pytest.raises(ValueError, match="check_prior_runs"):
         InterpolationBlend(np.ones(SHAPE), 1.0, check_prior_runs=-1.0)
+    with pytest.raises(ValueError, match="check_expected_ratio"):
+        InterpolationBlend(np.ones(SHAPE), 1.0, check_prior_runs=1.0, check_expected_ratio=(1.0,))
 
 
 def _with_check(src: Path, dst: Path, check: float | None) -> Path:
@@ -135,6 +150,8 @@ def test_fit_cli_adds_the_check_to_a_fitted_blend_and_reports_val(
     main([*args, "--observation-check", "2", "--check-only", "--write"])
     meta = json.loads((model / "hand_imputer.json").read_text())
     assert meta["interpolation_blend"]["check_prior_runs"] == 2.0
+    expected = meta["interpolation_blend"]["check_expected_ratio"]
+    assert report_ratio(model, expected)
     assert meta["interpolation_blend"]["strength"] == fitted["interpolation_blend"]["strength"]
     report = meta["interpolation_blend_fit"]["observation_check"]
     assert set(report["with_check_cm"]) == {"random35", "random70"}
@@ -155,3 +172,20 @@ def test_evaluation_shows_what_the_check_adds(tiny_model_dir: Path, tmp_path: Pa
     assert spans["model"] != spans["model_without_check"]  # seen in many runs: checked
     assert "model_without_check" in cells[1]["near_observation_cm"]
     assert "| w/o check |" in (out / "metrics.md").read_text()
+
+
+def report_ratio(model: Path, expected: list[float]) -> bool:
+    """The stored expected ratios are the mean run ratios of the check on the fit's windows."""
+    from dsposer_ros.evaluation.generalisation import regime_visibility
+    from dsposer_ros.evaluation.imputation import load_subset
+
+    imp = HandTrajectoryImputer.from_directory(model)
+    args = type("A", (), {"data": "synthetic", "synthetic_n": 32, "stride": 20,
+                          "cache_dir": None, "max_windows": 0})()
+    val = load_subset("val", imp, args)
+    parts = [imp.check_ratios(val.head, val.hands, regime_visibility(r, val, seed=1))
+             for r in ("random35", "random70")]
+    ratio_m = np.concatenate([p[0] for p in parts])
+    ratio_i = np.concatenate([p[1] for p in parts])
+    return bool(ratio_m.size and np.isclose(ratio_m.mean(), expected[0])
+                and np.isclose(ratio_i.mean(), expected[1]))
