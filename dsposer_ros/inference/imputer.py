@@ -45,10 +45,10 @@ from dsposer_ros.inference.providers import create_session
 from dsposer_ros.inference.variance_calibration import VarianceCalibration, scale_factor
 
 ONNX_NAME = "hand_imputer.onnx"
-POS = slice(0, 3)
 JSON_NAME = "hand_imputer.json"
 FORMAT_MAE = 1  # the paper's MAE: head, hands, visible
 FORMAT_RESIDUAL = 2  # residual around a training-free prior: + prior, gap (inference.hand_prior)
+POS = slice(0, 3)
 SUPPORTED_FORMATS = (FORMAT_MAE, FORMAT_RESIDUAL)
 
 

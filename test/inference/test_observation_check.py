@@ -189,3 +189,18 @@ def report_ratio(model: Path, expected: list[float]) -> bool:
     ratio_i = np.concatenate([p[1] for p in parts])
     return bool(ratio_m.size and np.isclose(ratio_m.mean(), expected[0])
                 and np.isclose(ratio_i.mean(), expected[1]))
+
+
+def test_the_check_ignores_what_invisible_frames_hold(tiny_model_dir: Path, tmp_path: Path,
+                                                      windows) -> None:
+    """NaN or stale values on frames not seen change nothing, with the check running."""
+    head, hands, _ = windows
+    n, t = head.shape[:2]
+    vis = np.zeros((n, t, 2), bool)
+    vis[:, 1:3, 0] = vis[:, 7:9, 0] = True  # two runs everywhere: the check runs on every window
+    imp = HandTrajectoryImputer.from_directory(_with_check(tiny_model_dir, tmp_path / "m", 1.0))
+    ref = imp.impute_batch(head, hands, vis)
+    junk = np.where(vis[..., None], hands, np.nan)
+    with np.errstate(all="raise"):
+        out = imp.impute_batch(head, junk, vis)
+    np.testing.assert_array_equal(out.mean, ref.mean)
