@@ -28,7 +28,7 @@
     decode_expected: false        # diffusion: publish the expected codes' decoding, not the
                                   # samples' mean (no sampling flicker; samples give the spread)
     refine: true                  # diffusion: correct the body with the body refiner (model
-                                  # card; val 2.61 -> 2.36 cm); false: the paper's pipeline
+                                  # card; val 2.62 -> 2.19 cm); false: the paper's pipeline
     blend_frames: 5               # fade a new window's disagreement at its border over 5 frames
     smoothing_min_cutoff_hz: 0.0  # One Euro smoothing of the joints relative to the head: off
                                   # here (exact offline scoring); live.yaml: 1.0 (less flicker)

@@ -76,8 +76,8 @@ body_generator:
     decode_expected: true
     num_samples: 4
     # That body corrected by the body refiner from the head and the imputed hands (the model
-    # card): validation windows 2.58 -> 2.31 cm at these settings (the regressor: 2.38); the
-    # live stream, smoothed as below, 2.91 -> 2.70 cm at the same jitter (1.22x the truth's).
+    # card): validation windows 2.57 -> 2.18 cm at these settings (the regressor: 2.32); the
+    # live stream, smoothed as below, 2.91 unrefined -> 2.68 cm (1.17x the truth's jitter).
     refine: true
     # Stride-1 windows answer each frame from a window's newest frame, where independent samples
     # flicker: jitter 5.5x the ground truth's on the demo bag, 2.1x with this (MPJPE +0.07 cm;

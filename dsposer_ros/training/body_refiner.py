@@ -13,6 +13,13 @@ layer starts at zero, so before training it returns the generator's body unchang
 
 The architecture is the regressor's (training/body_regressor.py: the same config and blocks), with
 the generated body, normalised, concatenated to the conditions at the input.
+
+Two output forms: ``residual`` (sessions 12-13: the generator's body plus a learned correction,
+the identity at the start) and ``body`` (session 24: the body itself, as the regressor gives it,
+started from a trained regressor with the generated body's input weights at zero, so it starts as
+that regressor and learns how far to trust the generator; `from_regressor`). Off the training
+styles the regressor was ahead of the residual form by 0.6-1.0 cm, and a residual on top of a
+body the codebook cannot reach keeps the codebook's error.
 """
 
 from __future__ import annotations
@@ -23,10 +30,15 @@ from torch import Tensor
 
 from dsposer_ros.training.body_regressor import BodyRegressor, RegressorConfig
 
+REFINER_OUTPUTS = ("residual", "body")
+
 
 class BodyRefiner(BodyRegressor):
-    def __init__(self, cfg: RegressorConfig) -> None:
+    def __init__(self, cfg: RegressorConfig, output: str = "residual") -> None:
         super().__init__(cfg, extra_inputs=cfg.body_dim)  # output layer zero: the identity
+        if output not in REFINER_OUTPUTS:
+            raise ValueError(f"refiner output {output!r}: expected one of {REFINER_OUTPUTS}")
+        self.output = output
         self.register_buffer("residual_std", torch.ones(cfg.body_dim))
 
     def set_normalisation(  # type: ignore[override]
@@ -45,7 +57,23 @@ class BodyRefiner(BodyRegressor):
         x = self.embed(x) + self.position
         for block in self.blocks:
             x = block(x)
+        if self.output == "body":
+            return self.head(self.norm(x)) * self.body_std + self.body_mean
         return body + self.head(self.norm(x)) * self.residual_std
+
+
+def from_regressor(regressor: BodyRegressor) -> BodyRefiner:
+    """A refiner of output form ``body`` that gives exactly what `regressor` gives, whatever the
+    generated body: its weights and normalisation, with the generated body's input columns at
+    zero (the input body is normalised by the regressor's body statistics: the generator's bodies
+    are bodies of the same windows)."""
+    model = BodyRefiner(regressor.cfg, output="body")
+    state = regressor.state_dict()
+    w = state["embed.weight"]
+    state["embed.weight"] = torch.cat([w, torch.zeros(w.shape[0], regressor.cfg.body_dim)], 1)
+    state["residual_std"] = torch.ones(regressor.cfg.body_dim)
+    model.load_state_dict(state)
+    return model
 
 
 def borrowed_residuals(

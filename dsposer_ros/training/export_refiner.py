@@ -40,7 +40,8 @@ def load_refiner(path: Path) -> tuple[BodyRefiner, dict]:
     ckpt = torch.load(path, map_location="cpu", weights_only=False)
     if ckpt.get("model_kind") != "refiner":
         raise SystemExit(f"{path} is not a refiner checkpoint (train with --refine-data)")
-    model = BodyRefiner(RegressorConfig(**ckpt["model_config"]))
+    model = BodyRefiner(RegressorConfig(**ckpt["model_config"]),
+                        output=ckpt.get("refiner_output") or "residual")  # fmt: skip
     model.load_state_dict(ckpt["model"])
     model.eval()
     return model, ckpt
@@ -89,6 +90,7 @@ def main(argv: list[str] | None = None) -> int:
         "inputs": {"cond": ["batch", model.cfg.window, COND_DIM],
                    "body": ["batch", model.cfg.window, BODY_DIM]},
         "condition_guidance": "mean",
+        "output": model.output,  # "residual": added to the generator's body; "body": the body
         "hand_dimensions": int(np.load(args.val)["mean"].shape[-1]),  # what it was trained on
         "model_config": model.cfg.to_dict(),
         "parameters": model.num_params(),

@@ -19,7 +19,9 @@ its conditions, and trains on its share; only rank 0 evaluates, logs and saves.
 With --refine-data (and --refine-val) the model is the body refiner (training/body_refiner.py)
 instead: it gets, beside the conditions, the diffusion generator's body for the window (from
 training/refiner_data.py: per window one of its settings at random, with --borrow-residuals made
-as wrong as the generator is off its training windows) and learns the correction.
+as wrong as the generator is off its training windows) and learns the correction. With
+--init-from-regressor it starts as that trained regressor instead and gives the body itself
+(training/body_refiner.py, output form "body"); the model's size then comes from that checkpoint.
 
     nice -n 10 python -m dsposer_ros.training.train_regressor \
         --data out/refine/train.npz --val out/refine/val.npz --out out/refiner \
@@ -44,7 +46,7 @@ from dsposer_ros.inference.body_condition import (
     head_only_condition,
     select_variance,
 )
-from dsposer_ros.training.body_refiner import BodyRefiner, borrowed_residuals
+from dsposer_ros.training.body_refiner import BodyRefiner, borrowed_residuals, from_regressor
 from dsposer_ros.training.body_regressor import BodyRegressor, RegressorConfig
 from dsposer_ros.training.body_vqvae import LossWeights, forward_kinematics, reconstruction_losses
 from dsposer_ros.training.distributed import (
@@ -66,7 +68,7 @@ KEYS = ("head", "mean", "aleatoric", "epistemic", "body", "offsets")
 COND_STD_FLOOR = 0.05
 BODY_STD_FLOOR = 0.01  # as the VQ-VAE: some 6D dims are constant
 FIXED_ARGS = ("data", "guidance", "embedding_uncertainty", "head_only_share", "seed",
-              "refine_data")  # fmt: skip
+              "refine_data", "init_from_regressor")  # fmt: skip
 GENERATED = "generated/"  # key prefix of the generator's bodies (refiner training)
 
 
@@ -216,6 +218,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--borrow-residuals", type=float, default=0.0, metavar="MAX",
                    help="refiner: add to each training body another window's generator "
                    "residual scaled by U(0, MAX) (training/body_refiner.py)")  # fmt: skip
+    p.add_argument("--init-from-regressor", type=Path, default=None, metavar="CKPT",
+                   help="refiner: start as this trained regressor (its ckpt.pt) and give the "
+                   "body itself, not a residual (training/body_refiner.py)")  # fmt: skip
     p.add_argument("--width", type=int, default=128)
     p.add_argument("--layers", type=int, default=3)
     p.add_argument("--heads", type=int, default=4)
@@ -246,6 +251,27 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto")
     return p
+
+
+def new_model(
+    cfg: RegressorConfig, args: argparse.Namespace, ckpt: dict | None, refine: bool
+) -> torch.nn.Module:  # fmt: skip
+    """The regressor, or the refiner: resumed in its checkpoint's output form, or started from
+    --init-from-regressor's weights."""
+    if not refine:
+        if args.init_from_regressor is not None:
+            raise SystemExit("--init-from-regressor is for the refiner (with --refine-data)")
+        return BodyRegressor(cfg)
+    if ckpt is not None:
+        return BodyRefiner(cfg, output=ckpt.get("refiner_output") or "residual")
+    if args.init_from_regressor is None:
+        return BodyRefiner(cfg)
+    start = torch.load(args.init_from_regressor, map_location="cpu", weights_only=False)
+    if start.get("model_kind", "regressor") != "regressor":
+        raise SystemExit(f"{args.init_from_regressor} is not a regressor checkpoint")
+    regressor = BodyRegressor(RegressorConfig(**start["model_config"]))
+    regressor.load_state_dict(start["model"])
+    return from_regressor(regressor)
 
 
 def _config(args: argparse.Namespace) -> RegressorConfig:
@@ -293,9 +319,10 @@ def train(args: argparse.Namespace, ctx: DistContext | None = None) -> list[dict
     data = load_windows(args.data, args.limit, args.refine_data)
     val = load_windows(args.val, None, args.refine_val if refine else None)
     val_cond = val_conditions(val, args)
-    model = BodyRefiner(cfg) if refine else BodyRegressor(cfg)
-    if ckpt is None:
+    model = new_model(cfg, args, ckpt, refine)
+    if ckpt is None and args.init_from_regressor is None:
         model.set_normalisation(*fit_normalisation(data, args))
+    cfg = model.cfg
     if ctx.is_main:
         print(
             f"train {len(data['head'])} windows, val {len(val['head'])}, loaded in "
@@ -335,6 +362,7 @@ def train(args: argparse.Namespace, ctx: DistContext | None = None) -> list[dict
             {
                 "model": model.state_dict(),
                 "model_kind": "refiner" if refine else "regressor",
+                "refiner_output": getattr(model, "output", None),
                 "optimizer": opt.state_dict(),
                 "step": step,
                 "elapsed_s": elapsed_s + time.time() - t_start,

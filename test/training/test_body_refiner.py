@@ -17,8 +17,8 @@ from dsposer_ros.errors import ModelError
 from dsposer_ros.inference.body_condition import COND_DIM, condition_features
 from dsposer_ros.inference.body_generator import GENERATOR_JSON, load_body_generator
 from dsposer_ros.inference.imputer import ImputedHands
-from dsposer_ros.training import export_refiner
-from dsposer_ros.training.body_refiner import BodyRefiner, borrowed_residuals
+from dsposer_ros.training import export_refiner, export_regressor
+from dsposer_ros.training.body_refiner import BodyRefiner, borrowed_residuals, from_regressor
 from dsposer_ros.training.body_regressor import RegressorConfig
 from dsposer_ros.training.train_regressor import main
 
@@ -186,3 +186,36 @@ def test_the_refiner_data_are_the_unrefined_generators_bodies() -> None:
     live = setting_options("live")  # config/live.yaml refines; the data must not
     assert live["refine"] is False and live["decode_expected"] is True
     assert setting_options("offline") == {"refine": False}
+
+
+def test_a_refiner_started_from_a_regressor_gives_the_regressors_body(
+    files, generator_copy: Path, tmp_path: Path
+) -> None:
+    reg_args = ["--data", str(files["data"]), "--val", str(files["val"]), "--out",
+                str(tmp_path / "reg"), "--steps", "4", "--lr", "3e-3", *TINY]  # fmt: skip
+    main(reg_args)
+    regressor, _ = export_regressor.load_checkpoint(tmp_path / "reg" / "ckpt.pt")
+    model = from_regressor(regressor).eval()
+    cond, body = torch.randn(2, 40, COND_DIM), torch.randn(2, 40, 132)
+    with torch.no_grad():  # whatever the generated body: the regressor's answer
+        np.testing.assert_allclose(model(cond, body).numpy(), regressor(cond).numpy(), atol=1e-5)
+        assert torch.equal(model(cond, body), model(cond, 2 * body))
+
+    # trained from it: the size is the regressor's, the output form travels with the checkpoint
+    start = ["--init-from-regressor", str(tmp_path / "reg" / "ckpt.pt"), "--lr", "3e-3"]
+    main(_args(files, tmp_path / "a", 3, *start, "--width", "32"))
+    main(_args(files, tmp_path / "a", 6, *start))
+    main(_args(files, tmp_path / "b", 6, *start))
+    ckpt = torch.load(tmp_path / "a" / "ckpt.pt", weights_only=False)
+    assert ckpt["refiner_output"] == "body" and ckpt["model_config"]["width"] == 16
+    log = [json.loads(x) for x in (tmp_path / "a" / "log.jsonl").read_text().splitlines()]
+    straight = [json.loads(x) for x in (tmp_path / "b" / "log.jsonl").read_text().splitlines()]
+    assert log[-1]["loss"] == straight[-1]["loss"]
+    trained, _ = export_refiner.load_refiner(tmp_path / "a" / "ckpt.pt")
+    with torch.no_grad():  # it learnt to use the generated body
+        assert not torch.equal(trained(cond, body), trained(cond, 2 * body))
+    _export(files, tmp_path / "a" / "ckpt.pt", generator_copy)
+    meta = json.loads((generator_copy / GENERATOR_JSON).read_text())
+    assert meta["refiner"]["output"] == "body" and meta["refiner"]["parity"]["max_abs_body"] < 1e-4
+    with pytest.raises(SystemExit, match="refiner"):
+        main([*reg_args[:5], str(tmp_path / "c"), *start, *TINY])
