@@ -18,7 +18,7 @@ Two output forms: ``residual`` (sessions 12-13: the generator's body plus a lear
 the identity at the start) and ``body`` (session 24: the body itself, as the regressor gives it,
 started from a trained regressor with the generated body's input weights at zero, so it starts as
 that regressor and learns how far to trust the generator; `from_regressor`). Off the training
-styles the regressor was ahead of the residual form by 0.6-1.0 cm, and a residual on top of a
+styles the regressor was ahead of the residual form by 0.6-0.9 cm, and a residual on top of a
 body the codebook cannot reach keeps the codebook's error.
 """
 
