@@ -29,6 +29,7 @@ from dsposer_ros.evaluation.metrics import position_error_cm
 from dsposer_ros.inference.hand_prior import hand_prior
 from dsposer_ros.inference.imputer import JSON_NAME, HandTrajectoryImputer
 from dsposer_ros.inference.interpolation_blend import (
+    INTERPOLANTS,
     SPEED_EDGES_M,
     InterpolationBlend,
     edge_speed_bucket,
@@ -41,16 +42,18 @@ GRID = tuple(float(2 ** (i / 2)) for i in range(-2, 15))  # 0.5 .. 128
 
 
 def fit_blend(imp: HandTrajectoryImputer, val, regimes: tuple[str, ...] = REGIMES,
-              grid: tuple[float, ...] = GRID, speed_edges: tuple[float, ...] = SPEED_EDGES_M
-              ) -> tuple[InterpolationBlend | None, dict]:
-    """The blend fitted on val (an evaluation.generalisation.EvalWindows) and a report."""
+              grid: tuple[float, ...] = GRID, speed_edges: tuple[float, ...] = SPEED_EDGES_M,
+              interpolant: str = "world") -> tuple[InterpolationBlend | None, dict]:
+    """The blend fitted on val (an evaluation.generalisation.EvalWindows) and a report;
+    interpolant: what the model is blended with (InterpolationBlend.interpolant)."""
     if imp.prior_offsets is None:
         raise ValueError("the interpolation blend needs a residual (format 2) model")
     cases = []
     for r in regimes:
         vis = regime_visibility(r, val, seed=1)
         out = run_imputer(imp, val.head, val.hands, vis, blend=False)
-        prior = hand_prior(val.head, val.hands, vis, imp.prior_offsets, imp.canon.forward_axis)
+        prior = hand_prior(val.head, val.hands, vis, imp.prior_offsets, imp.canon.forward_axis,
+                           interpolant)
         cases.append((r, vis, out, prior))
     nearest, span, bucket, sq = [], [], [], []
     for _, vis, _, prior in cases:
@@ -69,7 +72,8 @@ def fit_blend(imp: HandTrajectoryImputer, val, regimes: tuple[str, ...] = REGIME
     def pooled(k: float | None) -> tuple[float, dict[str, float]]:
         total, count, per = 0.0, 0, {}
         for r, vis, out, prior in cases:
-            mean = out.mean if k is None else InterpolationBlend(table, k, speed_edges).apply(
+            mean = out.mean if k is None else InterpolationBlend(
+                table, k, speed_edges, interpolant=interpolant).apply(
                 out.mean, prior, vis, out.total, val.hands)
             e = position_error_cm(mean[..., POS], val.hands[..., POS])[~vis]
             total, count, per[r] = total + float(e.sum()), count + e.size, float(e.mean())
@@ -88,7 +92,8 @@ def fit_blend(imp: HandTrajectoryImputer, val, regimes: tuple[str, ...] = REGIME
         "chosen_cm": best if best < base else base,
         "chosen_by_regime_cm": best_per if best < base else base_per,
     }
-    return (InterpolationBlend(table, best_k, speed_edges) if best < base else None), report
+    return (InterpolationBlend(table, best_k, speed_edges, interpolant=interpolant)
+            if best < base else None), report
 
 
 def fit_check_expected_ratio(imp: HandTrajectoryImputer, val, blend: InterpolationBlend,
@@ -112,7 +117,8 @@ def check_report(imp: HandTrajectoryImputer, val, blend: InterpolationBlend,
                  regimes: tuple[str, ...]) -> dict:
     """Val invisible-frame error by regime of the blend without and with its observation check
     (the same seed as the fit)."""
-    plain = InterpolationBlend(blend.variance_m2, blend.strength, blend.speed_edges_m)
+    plain = InterpolationBlend(blend.variance_m2, blend.strength, blend.speed_edges_m,
+                               interpolant=blend.interpolant)
     out: dict[str, dict[str, float]] = {"without_check_cm": {}, "with_check_cm": {}}
     kept = imp.blend
     try:
@@ -126,7 +132,9 @@ def check_report(imp: HandTrajectoryImputer, val, blend: InterpolationBlend,
     finally:
         imp.blend = kept
     return {"check_prior_runs": blend.check_prior_runs,
-            "check_expected_ratio": list(blend.check_expected_ratio), **out}
+            "check_expected_ratio": list(blend.check_expected_ratio),
+            "check_parities": blend.check_parities,
+            "check_interpolation": blend.check_interpolation, **out}
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -138,6 +146,16 @@ def main(argv: list[str] | None = None) -> None:
                    help="hand speed bucket edges, m per frame (none: gap geometry only)")
     p.add_argument("--observation-check", type=float, default=None, metavar="RUNS",
                    help="give the blend the observation check with this many pseudo-runs")
+    p.add_argument("--check-parities", type=int, default=1, choices=(1, 2),
+                   help="with --observation-check: 2 hides the odd-numbered runs too, beside "
+                        "the even-numbered ones (one more batch row where a hand was seen twice)")
+    p.add_argument("--interpolant", choices=INTERPOLANTS, default=None,
+                   help="what the model is blended with: linear interpolation of world "
+                        "positions, or of the hands relative to the head (default: the model's "
+                        "own prior; not with --check-only)")
+    p.add_argument("--check-model-only", action="store_true",
+                   help="with --observation-check: rescale only the network's variance "
+                        "(interpolation's factor stays 1)")
     p.add_argument("--check-only", action="store_true",
                    help="keep the model's fitted blend and only add --observation-check to it")
     p.add_argument("--write", action="store_true", help="store the blend in the model's JSON")
@@ -151,13 +169,17 @@ def main(argv: list[str] | None = None) -> None:
                                         ["interpolation_blend_fit"])
     else:
         blend, report = fit_blend(imp, val, tuple(args.regimes),
-                                  speed_edges=tuple(args.speed_edges))
+                                  speed_edges=tuple(args.speed_edges),
+                                  interpolant=args.interpolant or imp.prior_kind)
     if blend is not None and args.observation_check is not None:
         blend = InterpolationBlend(blend.variance_m2, blend.strength, blend.speed_edges_m,
-                                   args.observation_check)
+                                   args.observation_check, check_parities=args.check_parities,
+                                   interpolant=blend.interpolant,
+                                   check_interpolation=not args.check_model_only)
         expected = fit_check_expected_ratio(imp, val, blend, tuple(args.regimes))
         blend = InterpolationBlend(blend.variance_m2, blend.strength, blend.speed_edges_m,
-                                   args.observation_check, expected)
+                                   args.observation_check, expected, args.check_parities,
+                                   blend.interpolant, not args.check_model_only)
         print(f"observation check: mean run ratio on val, model {expected[0]:.3f}, "
               f"interpolation {expected[1]:.3f}")
         report["observation_check"] = check_report(imp, val, blend, tuple(args.regimes))

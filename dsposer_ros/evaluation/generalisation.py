@@ -9,10 +9,11 @@ bag's 35 deg pitched camera rectangle), random10 / 35 / 50 / 70 (random visible 
 expected share of frames, seeded).
 
 Each cell: invisible-frame position error (cm) of the model, linear interpolation, hold-last,
-the head-relative mean and the head-only regressor (a learned model without hand input); the same
-for the invisible frames next to an observation (at most NEAR_FRAMES away) for the model and
-interpolation; the observed-frame error (median, p99, max); +-1 / 2 sigma coverage of the total
-variance on invisible position coordinates (with the variance scale or calibration in use).
+the head-relative mean, linear interpolation of the hands relative to the head (in its yaw frame)
+and the head-only regressor (a learned model without hand input); the same for the invisible
+frames next to an observation (at most NEAR_FRAMES away) for the model and both interpolations;
+the observed-frame error (median, p99, max); +-1 / 2 sigma coverage of the total variance on
+invisible position coordinates (with the variance scale or calibration in use).
 Where the model has an interpolation blend, `model` is what it publishes and
 `model_without_blend` the network alone; where it has a head-regressor blend,
 `model_without_head_blend` is it with the interpolation blend only; where the interpolation
@@ -32,6 +33,7 @@ from dsposer_ros.geometry import matrix_to_quat, quat_to_matrix, rot6d_to_matrix
 from dsposer_ros.inference.hand_prior import (
     fit_head_relative_mean,
     gap_features,
+    head_relative_interpolation,
     head_relative_prior,
     hold_observations,
     interpolate_observations,
@@ -48,7 +50,9 @@ POS = slice(0, 3)
 SUBSETS = ("test-dataset-1", "test-dataset-2", "heldout", "unseen_content")
 REGIMES = ("cone90", "camera", "random10", "random35", "random50", "random70")
 NEAR_FRAMES = 3
-BASELINES = ("linear_interpolation", "hold_last_value", "head_relative_mean")
+# training-free; head-relative interpolation is the list plus the strongest one we found
+BASELINES = ("linear_interpolation", "hold_last_value", "head_relative_mean",
+             "head_relative_interpolation")
 METHODS = ("model", *BASELINES, "head_only_regressor")
 
 
@@ -136,6 +140,8 @@ class Baselines:
             "linear_interpolation": interpolate_observations(obs, vis, head_rel),
             "hold_last_value": hold_observations(obs, vis, head_rel),
             "head_relative_mean": head_rel,
+            "head_relative_interpolation": head_relative_interpolation(
+                w.head, w.hands[..., POS], vis, self.head_relative_offsets, self.forward_axis),
         }
         if self.head_only is not None:
             out["head_only_regressor"] = self.head_only.predict(w.head)
@@ -168,7 +174,7 @@ def evaluate_cell(
     nearest = np.minimum(gap[..., 1], gap[..., 2]) * vis.shape[1]  # frames
     near = inv & (nearest <= NEAR_FRAMES)
     errs = {k: position_error_cm(p, truth) for k, p in preds.items()}
-    near_methods = ["model", "linear_interpolation"]
+    near_methods = ["model", "linear_interpolation", "head_relative_interpolation"]
     if getattr(imp, "blend", None) is not None:  # what the blend adds (interpolation_blend)
         raw = run_imputer(imp, w.head, w.hands, vis, blend=False, head_blend=False)
         errs["model_without_blend"] = position_error_cm(raw.mean[..., POS], truth)

@@ -267,8 +267,9 @@ def cells_markdown(cells: list[dict]) -> list[str]:
               if any(k in c["invisible_cm"] for c in cells)]
     head = "".join(f" {label} |" for _, label in extras)
     lines = ["| subset | regime | visible | model |" + head + " linear | hold | head-rel. | "
-             "head-only | model / best | near obs.: model / linear | observed p50 / p99 / max "
-             "| ±1σ | ±2σ |", "|---|---|---|---|" + "---|" * (9 + len(extras))]
+             "head-rel. interp. | head-only | model / best | near obs.: model / linear / "
+             "head-rel. interp. | observed p50 / p99 / max | ±1σ | ±2σ |",
+             "|---|---|---|---|" + "---|" * (10 + len(extras))]
     for c in cells:
         e, n, o = c["invisible_cm"], c["near_observation_cm"], c["observed_cm"]
         raw = "".join(f" {_f(e.get(k, float('nan')))} |" for k, _ in extras)
@@ -276,9 +277,12 @@ def cells_markdown(cells: list[dict]) -> list[str]:
             f"| {c['subset']} | {c['regime']} | {_f(c['visible_share'], True)} | "
             f"**{_f(e['model'])}** |{raw} {_f(e['linear_interpolation'])} | "
             f"{_f(e['hold_last_value'])} | {_f(e['head_relative_mean'])} | "
+            f"{_f(e.get('head_relative_interpolation', float('nan')))} | "
             f"{_f(e.get('head_only_regressor', float('nan')))} | "
             f"{_f(c['model_over_best_baseline'])} | {_f(n['model'])} / "
-            f"{_f(n['linear_interpolation'])} | {_f(o['median'])} / {_f(o['p99'])} / "
+            f"{_f(n['linear_interpolation'])} / "
+            f"{_f(n.get('head_relative_interpolation', float('nan')))} | "
+            f"{_f(o['median'])} / {_f(o['p99'])} / "
             f"{_f(o['max'])} | {_f(c['coverage_1sigma'], True)} | "
             f"{_f(c['coverage_2sigma'], True)} |")
     return lines
@@ -288,12 +292,13 @@ def to_markdown(m: dict) -> str:
     e = m["position_error_cm"]
     lines = [f"# Hand imputation ({m['ensemble_size']} members, {m['hand_representation']})", "",
              "Hand position error (cm) on frames the hand was not seen, per subset and "
-             "visibility regime. `head-only`: a learned regressor of the hands from the head "
-             "window alone; `w/o blend`: the network without the interpolation blend (where "
-             "the model has one); `w/o check`: the model without the blend's observation "
-             "check (where it has one); `w/o head blend`: the model without the blend with the "
-             "head-only regressor (where it has one); `model / best`: the model's error over "
-             "the best baseline's; "
+             "visibility regime. `head-rel. interp.`: linear interpolation of each hand relative "
+             "to the head, in the head's yaw frame; `head-only`: a learned regressor of the "
+             "hands from the head window alone; `w/o blend`: the network without the "
+             "interpolation blend (where the model has one); `w/o check`: the model without "
+             "the blend's observation check (where it has one); `w/o head blend`: the model "
+             "without the blend with the head-only regressor (where it has one); `model / "
+             "best`: the model's error over the best baseline's; "
              "`near obs.`: invisible frames at most 3 frames from an observation; `observed`: "
              "error of the published mean on observed frames; ±kσ: coverage of the total variance "
              "(scaled) on invisible position coordinates.", "", *cells_markdown(m["cells"]), "",

@@ -25,6 +25,7 @@ from dsposer_ros.inference.hand_window import (
 )
 
 GAP_FEATURES = 3
+PRIOR_KINDS = ("world", "head_relative")
 
 
 def head_yaw(head: np.ndarray, forward_axis: int = 0) -> np.ndarray:
@@ -92,6 +93,24 @@ def interpolate_observations(
     return np.where(anchored[..., None], lin, fallback)
 
 
+def head_relative_interpolation(
+    head: np.ndarray, hands: np.ndarray, visible: np.ndarray, offsets: np.ndarray,
+    forward_axis: int = 0,
+) -> np.ndarray:
+    """Linear interpolation of each hand relative to the head, in the head's yaw frame (held at
+    the ends), placed back at each frame's head pose; the head-relative mean where a hand has no
+    observation. A hand moves with the body: when the wearer walks or turns during a gap, its
+    offset from the head changes far less than its world position."""
+    yaw = head_yaw(head, forward_axis)[..., None]  # (..., T, 1)
+    rel = np.where(visible[..., None], hands, 0.0).astype(np.float64, copy=True)
+    rel[..., 0:3] -= head[..., None, HEAD_POSITION]
+    local = interpolate_observations(_rotate_blocks(rel, -yaw), visible, np.zeros_like(rel))
+    world = _rotate_blocks(local, yaw)
+    world[..., 0:3] += head[..., None, HEAD_POSITION]
+    anchored = visible.any(-2, keepdims=True)[..., None]
+    return np.where(anchored, world, head_relative_prior(head, offsets, forward_axis))
+
+
 def hold_observations(hands: np.ndarray, visible: np.ndarray, fallback: np.ndarray) -> np.ndarray:
     """Hold the last observation (the first one before any); fallback where a hand has none."""
     prev, nxt = observation_neighbours(visible)
@@ -117,8 +136,15 @@ def hand_prior(
     visible: np.ndarray,
     offsets: np.ndarray,
     forward_axis: int = 0,
+    kind: str = "world",
 ) -> np.ndarray:
-    """The prior (..., T, 2, D): interpolation where the hand was seen, else head-relative."""
+    """The prior (..., T, 2, D): interpolation where the hand was seen, else head-relative.
+    kind: "world" interpolates world positions, "head_relative" the hands relative to the head
+    (head_relative_interpolation)."""
+    if kind == "head_relative":
+        return head_relative_interpolation(head, hands, visible, offsets, forward_axis)
+    if kind != "world":
+        raise ValueError(f"prior kind must be one of {PRIOR_KINDS}, got {kind!r}")
     safe = np.where(visible[..., None], hands, 0.0)
     fallback = head_relative_prior(head, offsets, forward_axis)
     return interpolate_observations(safe, visible, fallback)
@@ -133,11 +159,12 @@ def prior_inputs(
     frame: CanonicalFrame,
     forward_axis: int = 0,
     prior: np.ndarray | None = None,
+    kind: str = "world",
 ) -> tuple[np.ndarray, np.ndarray]:
     """The residual imputer's extra inputs: prior (..., T, 2, D) normalised in the canonical
     frame (as the hands) and gap features (..., T, 2, 3), both float32. prior: hand_prior's
     world-frame result, where the caller has computed it already."""
     if prior is None:
-        prior = hand_prior(head, hands, visible, offsets, forward_axis)
+        prior = hand_prior(head, hands, visible, offsets, forward_axis, kind)
     prior_n = (canonicalise_hands(prior, frame) - norm.hand_mean) / norm.hand_std
     return prior_n.astype(np.float32), gap_features(visible).astype(np.float32)

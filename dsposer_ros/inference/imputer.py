@@ -20,27 +20,26 @@ from pathlib import Path
 import numpy as np
 
 from dsposer_ros.errors import ModelError
-from dsposer_ros.inference.hand_prior import GAP_FEATURES, hand_prior, prior_inputs
+from dsposer_ros.inference.hand_prior import (
+    GAP_FEATURES,
+    PRIOR_KINDS,
+    hand_prior,
+    prior_inputs,
+)
 from dsposer_ros.inference.hand_window import (
     HAND_DIMENSION_NAMES,
     HEAD_DIM,
     CanonicalFrame,
     CanonicalisationConfig,
     Normalisation,
-    canonical_frame,
     hand_dim,
     pad_window,
     prepare_model_inputs,
     restore_outputs,
 )
 from dsposer_ros.inference.head_regressor_blend import HeadRegressorBlend
-from dsposer_ros.inference.interpolation_blend import InterpolationBlend, gap_geometry
-from dsposer_ros.inference.observation_check import (
-    check_visibility,
-    run_index,
-    run_ratios,
-    variance_scales,
-)
+from dsposer_ros.inference.imputer_check import check_scales, check_windows, window_run_ratios
+from dsposer_ros.inference.interpolation_blend import InterpolationBlend
 from dsposer_ros.inference.providers import create_session
 from dsposer_ros.inference.variance_calibration import VarianceCalibration, scale_factor
 
@@ -111,6 +110,10 @@ class HandTrajectoryImputer:
             if self.prior_offsets.shape != (2, self.hand_dimensions):
                 raise ModelError(f"{onnx_path.parent}: prior_offsets must be (2, "
                                  f"{self.hand_dimensions}), got {self.prior_offsets.shape}")
+        self.prior_kind = str(meta.get("prior_kind", "world"))
+        if self.prior_kind not in PRIOR_KINDS:
+            raise ModelError(f"{onnx_path.parent}: prior_kind must be one of {PRIOR_KINDS}, got "
+                             f"{self.prior_kind!r}")
         self.blend = None  # format 2 only: see inference.interpolation_blend
         if meta.get("interpolation_blend") is not None:
             if self.prior_offsets is None:
@@ -250,7 +253,7 @@ class HandTrajectoryImputer:
         if self.prior_offsets is not None:
             feed["prior"], feed["gap"] = prior_inputs(head, hands, visible, self.prior_offsets,
                                                       self.norm, frame, self.canon.forward_axis,
-                                                      prior=prior)
+                                                      prior=prior, kind=self.prior_kind)
         return feed, frame
 
     def _run(self, feed: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
@@ -279,24 +282,25 @@ class HandTrajectoryImputer:
             vis_in = visible
         prior = None
         if blend and self.blend is not None:
-            prior = hand_prior(head, hands, vis_in, self.prior_offsets, self.canon.forward_axis)
+            prior = hand_prior(head, hands, vis_in, self.prior_offsets, self.canon.forward_axis,
+                               self.prior_kind)
         feed, frame = self.model_feed(head, hands, vis_in, prior)
-        run_check = None
+        checks: list[tuple] = []
         if check and prior is not None and self.blend.check_prior_runs is not None:
-            run_check = self._check_feed(head, hands, vis_in)
-        if run_check is None:
-            member_mean, member_var = self._run(feed)
-        else:  # one run for both: the check's windows ride in the same batch
-            member_mean, member_var = self._run(
-                {k: np.concatenate([v, run_check[2][k]]) for k, v in feed.items()})
-            b = head.shape[0]
-            run_check = (*run_check, member_mean[:, b:], member_var[:, b:])
-            member_mean, member_var = member_mean[:, :b], member_var[:, :b]
+            checks = check_windows(self, head, hands, vis_in)
+        # one run for all: the check's windows ride in the same batch
+        feeds = [feed, *(c[2] for c in checks)]
+        member_mean, member_var = self._run(
+            {k: np.concatenate([f[k] for f in feeds]) for k in feed} if checks else feed)
+        ends = np.cumsum([head.shape[0], *(len(c[0]) for c in checks)])
+        checks = [(*c, member_mean[:, a:b], member_var[:, a:b])
+                  for c, a, b in zip(checks, ends[:-1], ends[1:], strict=True)]
+        member_mean, member_var = member_mean[:, :ends[0]], member_var[:, :ends[0]]
         mean, ale, epi = restore_outputs(member_mean, member_var, self.norm, frame)
         if prior is not None:  # on the raw variances, so the scale below leaves the mean alone
-            scales = (None if run_check is None
-                      else self._check_scales(head, hands, vis_in, run_check))
-            mean = self.blend.apply(mean, prior, vis_in, ale + epi, hands, scales)
+            scales = check_scales(self, head, hands, vis_in, checks) if checks else None
+            mean = self.blend.apply(mean, self.interpolant(head, hands, vis_in, prior), vis_in,
+                                    ale + epi, hands, scales)
         if head_blend and self.head_blend is not None:
             mean = self.head_blend.apply(mean, self.head_regressor.predict(head), vis_in)
         # the calibration (fitted on validation data, see evaluation.imputation) scales both
@@ -307,40 +311,13 @@ class HandTrajectoryImputer:
         return ImputedHands(mean=mean[:, n_pad:], aleatoric=ale[:, n_pad:],
                             epistemic=epi[:, n_pad:], observed=visible.astype(bool).copy())
 
-    def _check_feed(self, head: np.ndarray, hands: np.ndarray, visible: np.ndarray
-                    ) -> tuple | None:
-        """The observation check's windows (those with a run to hide): (rows, check
-        visibility, graph inputs, world-frame prior); None where no window has one."""
-        vis_c, hidden = check_visibility(visible)
-        rows = np.flatnonzero(hidden.any(axis=(-2, -1)))
-        if rows.size == 0:
-            return None
-        h, g, v = head[rows], hands[rows], vis_c[rows]
-        prior_c = hand_prior(h, g, v, self.prior_offsets, self.canon.forward_axis)
-        return rows, vis_c, self.model_feed(h, g, v, prior_c)[0], prior_c
-
-    def _check_ratios(self, head: np.ndarray, hands: np.ndarray, visible: np.ndarray,
-                      run_check: tuple) -> tuple[np.ndarray, ...]:
-        """The check's run ratios (observation_check.run_ratios) of its windows' rows."""
-        rows, vis_c, _, prior_c, member_mean, member_var = run_check
-        frame = canonical_frame(head[rows], self.canon.forward_axis, self.canon.subtract_z)
-        mean_c, ale_c, epi_c = restore_outputs(member_mean, member_var, self.norm, frame)
-        v = vis_c[rows]
-        return run_ratios(
-            hands[rows], visible[rows] & ~v, run_index(visible[rows]), gap_geometry(v)[2],
-            mean_c, (ale_c + epi_c)[..., POS].mean(-1), prior_c,
-            self.blend.interpolation_variance(v, hands[rows]))
-
-    def _check_scales(self, head: np.ndarray, hands: np.ndarray, visible: np.ndarray,
-                      run_check: tuple) -> tuple[np.ndarray, np.ndarray]:
-        """The blend's variance factors (B, 2) from the check's run (observation_check)."""
-        scale_m, scale_i = variance_scales(*self._check_ratios(head, hands, visible, run_check),
-                                           self.blend.check_prior_runs,
-                                           self.blend.check_expected_ratio)
-        model_scale = np.ones(visible.shape[:1] + visible.shape[-1:])
-        interp_scale = model_scale.copy()
-        model_scale[run_check[0]], interp_scale[run_check[0]] = scale_m, scale_i
-        return model_scale, interp_scale
+    def interpolant(self, head: np.ndarray, hands: np.ndarray, visible: np.ndarray,
+                     prior: np.ndarray) -> np.ndarray:
+        """What the blend weighs the model against (InterpolationBlend.interpolant)."""
+        if self.blend.interpolant == self.prior_kind:
+            return prior
+        return hand_prior(head, hands, visible, self.prior_offsets, self.canon.forward_axis,
+                          self.blend.interpolant)
 
     def check_ratios(self, head: np.ndarray, hands: np.ndarray, visible: np.ndarray
                      ) -> tuple[np.ndarray, np.ndarray]:
@@ -351,12 +328,16 @@ class HandTrajectoryImputer:
             raise ModelError("this model has no interpolation blend to check")
         head = self._head_features(head, None, batched=True)
         hands, visible = np.asarray(hands, np.float64), np.asarray(visible)
-        run_check = self._check_feed(head, hands, visible)
-        if run_check is None:
+        checks = check_windows(self, head, hands, visible)
+        if not checks:
             return np.zeros(0), np.zeros(0)
-        run_check = (*run_check, *self._run(run_check[2]))
-        ratio_m, ratio_i, has = self._check_ratios(head, hands, visible, run_check)
-        return ratio_m[has], ratio_i[has]
+        out_m, out_i = [], []
+        for c in checks:
+            ratio_m, ratio_i, has = window_run_ratios(self, head, hands, visible,
+                                                      (*c, *self._run(c[2])))
+            out_m.append(ratio_m[has])
+            out_i.append(ratio_i[has])
+        return np.concatenate(out_m), np.concatenate(out_i)
 
     def impute(self, head: np.ndarray | None, hands: np.ndarray, visible: np.ndarray,
                head_pose: np.ndarray | None = None, blend: bool = True,

@@ -71,6 +71,9 @@ def edge_speed_bucket(hands: np.ndarray, visible: np.ndarray,
     return np.where(speed >= 0, np.digitize(speed, edges), len(edges) + 1)
 
 
+INTERPOLANTS = ("world", "head_relative")
+
+
 @dataclass(frozen=True)
 class InterpolationBlend:
     """Interpolation's mean squared error per position coordinate (m^2) by (speed bucket,
@@ -83,6 +86,13 @@ class InterpolationBlend:
     check_prior_runs: float | None = None  # None: no observation check
     # the check's mean ratios on validation (model, interpolation): see observation_check
     check_expected_ratio: tuple[float, float] = (1.0, 1.0)
+    # 1: the check hides the even-numbered runs; 2: also, beside them, the odd-numbered ones
+    check_parities: int = 1
+    # what the model is blended with: "world" (the prior: linear interpolation of world
+    # positions) or "head_relative" (hand_prior.head_relative_interpolation)
+    interpolant: str = "world"
+    # False: the check rescales only the model's variance (interpolation's factor stays 1)
+    check_interpolation: bool = True
 
     def __post_init__(self) -> None:
         v = np.asarray(self.variance_m2, np.float64)
@@ -101,6 +111,10 @@ class InterpolationBlend:
         ratio = tuple(float(r) for r in self.check_expected_ratio)
         if len(ratio) != 2 or not all(np.isfinite(r) and r > 0 for r in ratio):
             raise ValueError(f"check_expected_ratio must be two numbers > 0, got {ratio}")
+        if self.interpolant not in INTERPOLANTS:
+            raise ValueError(f"interpolant must be one of {INTERPOLANTS}, got {self.interpolant!r}")
+        if self.check_parities not in (1, 2):
+            raise ValueError(f"check_parities must be 1 or 2, got {self.check_parities}")
         object.__setattr__(self, "check_expected_ratio", ratio)
         object.__setattr__(self, "variance_m2", v)
         object.__setattr__(self, "speed_edges_m", edges)
@@ -110,13 +124,17 @@ class InterpolationBlend:
         check = d.get("check_prior_runs")
         return cls(np.asarray(d["variance_m2"], np.float64), float(d["strength"]),
                    tuple(d.get("speed_edges_m", ())), None if check is None else float(check),
-                   tuple(d.get("check_expected_ratio", (1.0, 1.0))))
+                   tuple(d.get("check_expected_ratio", (1.0, 1.0))),
+                   int(d.get("check_parities", 1)), str(d.get("interpolant", "world")),
+                   bool(d.get("check_interpolation", True)))
 
     def to_dict(self) -> dict:
         return {"variance_m2": self.variance_m2.round(8).tolist(), "strength": self.strength,
                 "speed_edges_m": list(self.speed_edges_m),
                 "check_prior_runs": self.check_prior_runs,
-                "check_expected_ratio": list(self.check_expected_ratio)}
+                "check_expected_ratio": list(self.check_expected_ratio),
+                "check_parities": self.check_parities, "interpolant": self.interpolant,
+                "check_interpolation": self.check_interpolation}
 
     def interpolation_variance(self, visible: np.ndarray,
                                hands: np.ndarray | None = None) -> np.ndarray:

@@ -16,7 +16,9 @@ expected: that method's mean ratio on validation windows (fitted with the blend)
 like them the factor is 1 on average; prior_runs pseudo-runs at 1: a window with no hidden run
 keeps the blend as fitted.
 Runs, not frames, are counted because a run's frames err together. Hidden runs with no
-observation left in the window are not counted.
+observation left in the window are not counted. With check_parities 2 the odd-numbered runs are
+hidden too, in a second check beside the first (one more batch row, the same network run): every
+run of a hand seen twice or more is then checked, the first one included.
 """
 
 from __future__ import annotations
@@ -34,10 +36,14 @@ def run_index(visible: np.ndarray) -> np.ndarray:
     return np.where(visible, np.cumsum(starts, -2), 0)
 
 
-def check_visibility(visible: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The visibility of the check (the even-numbered runs hidden) and the hidden frames."""
+def check_visibility(visible: np.ndarray, parity: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """The visibility of the check and the hidden frames: parity 0 hides the even-numbered
+    runs, parity 1 the odd-numbered ones of hands seen in two or more runs (a hand seen once
+    has nothing left to anchor its hidden run)."""
+    if parity not in (0, 1):
+        raise ValueError(f"parity must be 0 or 1, got {parity}")
     runs = run_index(visible)
-    hidden = visible & (runs % 2 == 0)
+    hidden = visible & (runs % 2 == parity) & (runs.max(-2, keepdims=True) >= 2)
     return visible & ~hidden, hidden
 
 

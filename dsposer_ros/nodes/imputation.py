@@ -216,7 +216,7 @@ class ImputationNode(AutostartLifecycleNode):
         checked = (self.observation_check and blend is not None
                    and blend.check_prior_runs is not None)
         blend_note = ("none in this model" if blend is None else
-                      f"on (strength {blend.strength:.3g}"
+                      f"on (strength {blend.strength:.3g}, {blend.interpolant} interpolation"
                       f"{', observation check' if checked else ''})"
                       if self.interpolation_blend else "off")
         self.diagnostics.set_value("interpolation blend", blend_note)

@@ -86,7 +86,8 @@ def check_parity(model: nn.Module, onnx_path: Path, ckpt: dict, split: str, n: i
     vis = val_visibility(np.asarray(w.head_pose)[sel], hands_w, "mixed")
     prep = Preparation(Normalisation.from_dict(ckpt["normalisation"]),
                        CanonicalisationConfig(**ckpt["canonicalisation"]),
-                       np.asarray(ckpt.get("prior_offsets", np.zeros((2, model.cfg.hand_dim)))))
+                       np.asarray(ckpt.get("prior_offsets", np.zeros((2, model.cfg.hand_dim)))),
+                       ckpt.get("prior_kind", "world"))
     x = prep.batch(np.asarray(w.head)[sel], np.where(vis[..., None], hands_w, 0.0), vis)
     feed = {"head": x.head.numpy(), "hands": x.hands.numpy(), "visible": vis}
     if model.cfg.residual:
@@ -107,7 +108,8 @@ def metadata(ckpt: dict, onnx_path: Path, extra: dict | None = None) -> dict:
     cfg = ckpt["model_config"]
     hand_repr = ckpt["hand_repr"]
     residual = bool(cfg.get("residual", False))
-    prior = {"prior_offsets": ckpt["prior_offsets"]} if residual else {}
+    prior = ({"prior_offsets": ckpt["prior_offsets"],
+              "prior_kind": ckpt.get("prior_kind", "world")} if residual else {})
     return {
         "format_version": FORMAT_RESIDUAL if residual else FORMAT_MAE,
         "onnx_file": onnx_path.name,

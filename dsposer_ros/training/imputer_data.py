@@ -78,12 +78,14 @@ class Preparation:
     norm: Normalisation
     canon: CanonicalisationConfig
     prior_offsets: np.ndarray  # (2, D) head-relative mean hand vectors
+    prior_kind: str = "world"  # inference.hand_prior.PRIOR_KINDS
 
     def batch(self, head: np.ndarray, hands: np.ndarray, visible: np.ndarray) -> Batch:
         all_vis = np.ones_like(visible)
         head_n, hands_n, frame = prepare_model_inputs(head, hands, all_vis, self.norm, self.canon)
         prior_n, gap = prior_inputs(
-            head, hands, visible, self.prior_offsets, self.norm, frame, self.canon.forward_axis
+            head, hands, visible, self.prior_offsets, self.norm, frame, self.canon.forward_axis,
+            kind=self.prior_kind,
         )
         return Batch(
             torch.from_numpy(head_n),
@@ -95,11 +97,12 @@ class Preparation:
 
 
 def fit_preparation(
-    head: np.ndarray, hands: np.ndarray, canon: CanonicalisationConfig
+    head: np.ndarray, hands: np.ndarray, canon: CanonicalisationConfig, prior_kind: str = "world"
 ) -> Preparation:
     frame = canonical_frame(head, canon.forward_axis, canon.subtract_z)
     norm = compute_normalisation(canonicalise_head(head, frame), canonicalise_hands(hands, frame))
-    return Preparation(norm, canon, fit_head_relative_mean(head, hands, canon.forward_axis))
+    return Preparation(norm, canon, fit_head_relative_mean(head, hands, canon.forward_axis),
+                       prior_kind)
 
 
 class TrainBatches:

@@ -27,6 +27,7 @@ import torch
 from torch import nn
 
 from dsposer_ros.data.bandai import source_dataset
+from dsposer_ros.inference.hand_prior import PRIOR_KINDS
 from dsposer_ros.inference.hand_window import (
     CanonicalisationConfig,
     Normalisation,
@@ -181,6 +182,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-augment", action="store_true")
     p.add_argument("--subtract-z", action="store_true",
                    help="canonical frame also relative to the head's height (rig-free height)")
+    p.add_argument("--prior", choices=PRIOR_KINDS, default="world",
+                   help="the residual's prior where a hand was seen: linear interpolation of "
+                        "world positions, or of the hands relative to the head (new runs only)")
     p.add_argument("--head-context", type=int, default=128,
                    help="hidden width of the head-window MLP added to every token (0 = none)")
     p.add_argument("--obs-std-pos", type=float, default=0.005,
@@ -233,10 +237,11 @@ def setup(args: argparse.Namespace, ckpt: dict | None, ctx: DistContext
         cfg = ImputerConfig(**ckpt["model_config"])
         prep = Preparation(Normalisation.from_dict(ckpt["normalisation"]),
                            CanonicalisationConfig(**ckpt["canonicalisation"]),
-                           np.asarray(ckpt["prior_offsets"]))
+                           np.asarray(ckpt["prior_offsets"]), ckpt.get("prior_kind", "world"))
     else:
         head, hands, _ = train.world(NORM_SAMPLE)
-        prep = fit_preparation(head, hands, CanonicalisationConfig(subtract_z=args.subtract_z))
+        prep = fit_preparation(head, hands, CanonicalisationConfig(subtract_z=args.subtract_z),
+                               args.prior)
         residual = args.formulation == "residual"
         cfg = ImputerConfig(window=args.window, hand_dim=d, n_members=args.members,
                             d_model=args.d_model, n_heads=args.n_heads,
@@ -310,7 +315,7 @@ def train(args: argparse.Namespace, ctx: DistContext) -> list[dict]:
                     "model_config": cfg.to_dict(), "train_args": {
                         k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},
                     "normalisation": prep.norm.to_dict(), "canonicalisation": prep.canon.to_dict(),
-                    "prior_offsets": prep.prior_offsets.tolist(),
+                    "prior_offsets": prep.prior_offsets.tolist(), "prior_kind": prep.prior_kind,
                     "hand_repr": args.hand_repr, "generator": gen.get_state(),
                     "world_size": ctx.world_size},
                    ckpt_path.with_suffix(".tmp"))

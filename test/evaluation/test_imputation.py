@@ -59,7 +59,11 @@ def test_cli_writes_metrics_table_and_figure(tmp_path: Path) -> None:
     cell = m["cells"][1]
     assert 0.2 < cell["visible_share"] < 0.5
     assert set(cell["invisible_cm"]) == {"model", "linear_interpolation", "hold_last_value",
-                                         "head_relative_mean"}  # no head-only model given
+                                         "head_relative_mean", "head_relative_interpolation"
+                                         }  # no head-only model given
+    # the strongest training-free baseline counts in model / best
+    best = min(v for k, v in cell["invisible_cm"].items() if k != "model")
+    assert cell["model_over_best_baseline"] == pytest.approx(cell["invisible_cm"]["model"] / best)
     stored = json.loads((model / "hand_imputer.json").read_text())
     assert stored["variance_scale"] == pytest.approx(m["variance_scale"])
     # the default calibration is by predicted variance; it is stored, loaded and reported
@@ -108,4 +112,9 @@ def test_cell_known_answers_with_a_model_that_publishes_its_prior(tmp_path: Path
     assert cell["observed_cm"]["max"] < 1e-3
     if vis.any(1).all():  # every hand seen somewhere: the model is interpolation everywhere
         assert cell["model_over_linear"] == pytest.approx(1.0, abs=1e-4)
-    assert cell["model_over_best_trivial"] <= cell["model_over_linear"] + 1e-9
+    # the best training-free baseline is at least as good as linear interpolation; on this
+    # wearer (synthetic: hands move with the head) interpolating relative to the head is better
+    e = cell["invisible_cm"]
+    assert cell["model_over_best_trivial"] >= cell["model_over_linear"] - 1e-9
+    assert e["head_relative_interpolation"] < e["linear_interpolation"]
+    assert near["head_relative_interpolation"] < near["linear_interpolation"]

@@ -216,3 +216,13 @@ def test_reads_the_paper_mae_format_too(tiny_mae_model_dir: Path, windows: Windo
     head, hands, vis = windows
     out = imp.impute_batch(head, hands, vis)
     assert np.isfinite(out.mean).all()
+
+
+def test_an_unknown_prior_kind_is_a_clear_error(tiny_model_dir: Path, tmp_path: Path) -> None:
+    model = shutil.copytree(tiny_model_dir, tmp_path / "m")
+    meta = json.loads((model / "hand_imputer.json").read_text())
+    assert HandTrajectoryImputer.from_directory(model).prior_kind == "world"  # absent: world
+    meta["prior_kind"] = "spline"
+    (model / "hand_imputer.json").write_text(json.dumps(meta))
+    with pytest.raises(ModelError, match="prior_kind"):
+        HandTrajectoryImputer.from_directory(model)

@@ -171,3 +171,25 @@ def test_fit_cli_stores_a_blend_that_reproduces_its_validation_figure(tiny_model
                               val.hands[..., :3])[~vis]
         total, count = total + e.sum(), count + e.size
     assert total / count == pytest.approx(fit["chosen_cm"], rel=1e-6)
+
+
+def test_the_blend_can_weigh_the_model_against_head_relative_interpolation(
+        tiny_model_dir: Path, tmp_path: Path, windows) -> None:
+    from dsposer_ros.inference.hand_prior import head_relative_interpolation
+
+    head, hands, vis = windows
+    table = np.full(SHAPE, 1e-3).tolist()
+    spec = {"variance_m2": table, "strength": 1e-9, "interpolant": "head_relative"}
+    imp = HandTrajectoryImputer.from_directory(_with_blend(tiny_model_dir, tmp_path / "m", spec))
+    assert imp.blend.interpolant == "head_relative"
+    assert InterpolationBlend.from_dict(imp.blend.to_dict()).interpolant == "head_relative"
+    out = imp.impute_batch(head, hands, vis)
+    interp = head_relative_interpolation(head, hands, vis, imp.prior_offsets,
+                                         imp.canon.forward_axis)
+    world = hand_prior(head, hands, vis, imp.prior_offsets, imp.canon.forward_axis)
+    blended = vis.any(1)[:, None, :] & ~vis
+    np.testing.assert_allclose(out.mean[blended], interp[blended], atol=1e-6)
+    assert np.abs(interp[blended] - world[blended]).max() > 1e-3  # not the world prior
+    np.testing.assert_allclose(out.mean[vis], hands[vis], atol=1e-6)  # observed: kept
+    with pytest.raises(ValueError, match="interpolant"):
+        InterpolationBlend(np.ones(SHAPE), 1.0, interpolant="cubic")

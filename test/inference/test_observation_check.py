@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from dsposer_ros.inference.imputer import HandTrajectoryImputer
+from dsposer_ros.inference.imputer_check import check_scales, check_windows
 from dsposer_ros.inference.interpolation_blend import MAX_NEAREST, MAX_SPAN, InterpolationBlend
 from dsposer_ros.inference.observation_check import (
     check_visibility,
@@ -30,6 +31,13 @@ def test_runs_are_numbered_and_every_second_one_is_hidden() -> None:
     assert np.flatnonzero(hidden[:, 0]).tolist() == [5]
     assert np.flatnonzero(shown[:, 0]).tolist() == [1, 2, 8, 9]
     assert not hidden[:, 1].any() and shown[4, 1]
+    # the other parity: the odd-numbered runs, of hands seen more than once
+    shown, hidden = check_visibility(vis, parity=1)
+    assert np.flatnonzero(hidden[:, 0]).tolist() == [1, 2, 8, 9]
+    assert np.flatnonzero(shown[:, 0]).tolist() == [5]
+    assert not hidden[:, 1].any() and shown[4, 1]
+    with pytest.raises(ValueError, match="parity"):
+        check_visibility(vis, parity=2)
 
 
 def _case(model_err: float, interp_err: float):
@@ -102,11 +110,14 @@ def test_scales_move_the_weight_towards_the_method_that_did_better() -> None:
         InterpolationBlend(np.ones(SHAPE), 1.0, check_prior_runs=1.0, check_expected_ratio=(1.0,))
 
 
-def _with_check(src: Path, dst: Path, check: float | None) -> Path:
+def _with_check(src: Path, dst: Path, check: float | None, parities: int = 1,
+                interpolation: bool = True) -> Path:
     shutil.copytree(src, dst)
     meta = json.loads((dst / "hand_imputer.json").read_text())
     meta["interpolation_blend"] = {"variance_m2": np.full(SHAPE, 1e-3).tolist(),
-                                   "strength": 1.0, "check_prior_runs": check}
+                                   "strength": 1.0, "check_prior_runs": check,
+                                   "check_parities": parities,
+                                   "check_interpolation": interpolation}
     (dst / "hand_imputer.json").write_text(json.dumps(meta))
     return dst
 
@@ -136,6 +147,34 @@ def test_the_model_runs_the_check_only_where_a_hand_was_seen_twice(
                                plain.impute_batch(head, hands, vis, blend=False).mean)
 
 
+def test_checking_both_parities_checks_the_first_run_too(
+        tiny_model_dir: Path, tmp_path: Path, windows) -> None:
+    head, hands, _ = windows
+    n, t = head.shape[:2]
+    vis = np.zeros((n, t, 2), bool)
+    vis[:, 1:3, 0] = True
+    vis[:2, 8:10, 0] = True  # windows 0 and 1: seen twice
+    vis[1, 4:6, 1] = True  # window 1: the right hand seen once
+    one = HandTrajectoryImputer.from_directory(_with_check(tiny_model_dir, tmp_path / "a", 1.0))
+    both = HandTrajectoryImputer.from_directory(
+        _with_check(tiny_model_dir, tmp_path / "b", 1.0, parities=2))
+    assert both.blend.check_parities == 2
+    assert InterpolationBlend.from_dict(both.blend.to_dict()).check_parities == 2
+    ref, out = one.impute_batch(head, hands, vis), both.impute_batch(head, hands, vis)
+    np.testing.assert_allclose(out.mean[2:], ref.mean[2:], rtol=1e-5, atol=1e-7)  # seen once
+    between = ~vis[0, :, 0]
+    assert np.abs(out.mean[0, between, 0] - ref.mean[0, between, 0]).max() > 1e-6
+    np.testing.assert_allclose(out.mean[:2][vis[:2]], ref.mean[:2][vis[:2]])  # observed: kept
+    for i in (0, 1):  # each window alone as in the batch
+        np.testing.assert_allclose(both.impute(head[i], hands[i], vis[i]).mean, out.mean[i],
+                                   atol=1e-6)
+    # twice the hidden runs for the fit: runs 1 and 2 of each window seen twice
+    assert len(both.check_ratios(head, hands, vis)[0]) == 2 * len(
+        one.check_ratios(head, hands, vis)[0]) == 4
+    with pytest.raises(ValueError, match="check_parities"):
+        InterpolationBlend(np.ones(SHAPE), 1.0, check_prior_runs=1.0, check_parities=3)
+
+
 def test_fit_cli_adds_the_check_to_a_fitted_blend_and_reports_val(
         tiny_model_dir: Path, tmp_path: Path) -> None:
     from dsposer_ros.evaluation.blend_fit import main
@@ -150,6 +189,7 @@ def test_fit_cli_adds_the_check_to_a_fitted_blend_and_reports_val(
     main([*args, "--observation-check", "2", "--check-only", "--write"])
     meta = json.loads((model / "hand_imputer.json").read_text())
     assert meta["interpolation_blend"]["check_prior_runs"] == 2.0
+    assert meta["interpolation_blend"]["check_parities"] == 1
     expected = meta["interpolation_blend"]["check_expected_ratio"]
     assert report_ratio(model, expected)
     assert meta["interpolation_blend"]["strength"] == fitted["interpolation_blend"]["strength"]
@@ -157,6 +197,17 @@ def test_fit_cli_adds_the_check_to_a_fitted_blend_and_reports_val(
     assert set(report["with_check_cm"]) == {"random35", "random70"}
     assert report["with_check_cm"] != report["without_check_cm"]  # random spans: runs to hide
     assert meta["interpolation_blend_fit"]["grid"] == fitted["interpolation_blend_fit"]["grid"]
+    main([*args, "--observation-check", "1", "--check-parities", "2", "--check-only", "--write"])
+    both = json.loads((model / "hand_imputer.json").read_text())
+    assert both["interpolation_blend"]["check_parities"] == 2
+    assert both["interpolation_blend_fit"]["observation_check"]["check_parities"] == 2
+    assert both["interpolation_blend"]["check_expected_ratio"] != expected  # refitted
+    # a blend with head-relative interpolation, then a check of the network's variance only
+    main([*args, "--interpolant", "head_relative", "--write"])
+    main([*args, "--observation-check", "1", "--check-model-only", "--check-only", "--write"])
+    blend = json.loads((model / "hand_imputer.json").read_text())["interpolation_blend"]
+    assert blend["interpolant"] == "head_relative" and blend["check_interpolation"] is False
+    assert blend["check_prior_runs"] == 1.0
 
 
 def test_evaluation_shows_what_the_check_adds(tiny_model_dir: Path, tmp_path: Path) -> None:
@@ -204,3 +255,26 @@ def test_the_check_ignores_what_invisible_frames_hold(tiny_model_dir: Path, tmp_
     with np.errstate(all="raise"):
         out = imp.impute_batch(head, junk, vis)
     np.testing.assert_array_equal(out.mean, ref.mean)
+
+
+def test_the_check_can_rescale_the_model_alone(tiny_model_dir: Path, tmp_path: Path,
+                                               windows) -> None:
+    head, hands, _ = windows
+    n, t = head.shape[:2]
+    vis = np.zeros((n, t, 2), bool)
+    vis[:, 1:3, 0] = vis[:, 8:10, 0] = True  # seen twice everywhere: the check runs
+    both = HandTrajectoryImputer.from_directory(_with_check(tiny_model_dir, tmp_path / "a", 1.0))
+    alone = HandTrajectoryImputer.from_directory(
+        _with_check(tiny_model_dir, tmp_path / "b", 1.0, interpolation=False))
+    assert not alone.blend.check_interpolation
+    assert not InterpolationBlend.from_dict(alone.blend.to_dict()).check_interpolation
+    feeds = {}
+    for name, imp in (("both", both), ("alone", alone)):
+        checks = check_windows(imp, head, hands, vis)
+        checks = [(*c, *imp._run(c[2])) for c in checks]
+        feeds[name] = check_scales(imp, head, hands, vis, checks)
+    np.testing.assert_allclose(feeds["alone"][0], feeds["both"][0])  # the model's factor
+    assert (feeds["alone"][1] == 1).all() and not (feeds["both"][1] == 1).all()
+    out_a, out_b = alone.impute_batch(head, hands, vis), both.impute_batch(head, hands, vis)
+    assert np.abs(out_a.mean - out_b.mean).max() > 1e-6
+    np.testing.assert_allclose(out_a.mean[vis], out_b.mean[vis])  # observed frames: the same

@@ -80,3 +80,36 @@ def test_reveal_spans_only_reveals_contiguous_spans() -> None:
     assert (rises == 1).all()
     some = torch.rand(300, 40, 2, generator=g) < 0.3
     assert not (some & ~reveal_spans(some, 0.5, g)).any()  # never hides
+
+
+def test_a_head_relative_prior_travels_from_training_to_the_node(tmp_path: Path) -> None:
+    """--prior head_relative: in the checkpoint, kept on resume, in the exported JSON, and the
+    loaded imputer feeds the network that prior."""
+    import numpy as np
+
+    from dsposer_ros.inference.hand_prior import prior_inputs
+    from dsposer_ros.inference.imputer import HandTrajectoryImputer
+    from dsposer_ros.training.export_imputer import main as export
+    from dsposer_ros.training.synthetic import make_windows
+
+    out = tmp_path / "run"
+    main(["--out", str(out), "--steps", "2", "--prior", "head_relative", *TINY])
+    main(["--out", str(out), "--steps", "3", *TINY])  # resumed: the checkpoint's prior
+    ckpt = torch.load(out / "ckpt.pt", weights_only=False)
+    assert ckpt["step"] == 3 and ckpt["prior_kind"] == "head_relative"
+    export(["--ckpt", str(out / "ckpt.pt"), "--out", str(tmp_path / "m"), "--parity-windows",
+            "0"])
+    assert json.loads((tmp_path / "m" / "hand_imputer.json").read_text())["prior_kind"] == (
+        "head_relative")
+    imp = HandTrajectoryImputer.from_directory(tmp_path / "m")
+    assert imp.prior_kind == "head_relative"
+    w = make_windows(2, 12, 9, seed=3)
+    vis = np.zeros((2, 12, 2), bool)
+    vis[:, [1, 10], 0] = True
+    feed, frame = imp.model_feed(w.head, w.hands, vis)
+    want, _ = prior_inputs(w.head, w.hands, vis, imp.prior_offsets, imp.norm, frame,
+                           imp.canon.forward_axis, kind="head_relative")
+    world, _ = prior_inputs(w.head, w.hands, vis, imp.prior_offsets, imp.norm, frame,
+                            imp.canon.forward_axis)
+    np.testing.assert_array_equal(feed["prior"], want)
+    assert np.abs(feed["prior"] - world).max() > 1e-3
