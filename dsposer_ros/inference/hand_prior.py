@@ -1,11 +1,12 @@
 """Training-free hand prior the imputer refines (numpy only; shared by training and inference).
 
 Where a hand was seen somewhere in the window, the prior is linear interpolation between its
-observations (held at the ends); where it was never seen, it is the head-relative mean: the mean
-hand vector in the head's yaw frame (fitted on training data), placed at the head's pose of each
-frame. The imputer predicts a residual around this prior, and gets the gap to the nearest
-observation as an input, so next to observations it starts from interpolation and far from them
-from what the head tells.
+observations (held at the ends), of world positions or, for a model trained with prior kind
+"head_relative", of the hand's offset from the head in the head's yaw frame; where it was never
+seen, it is the head-relative mean: the mean hand vector in the head's yaw frame (fitted on
+training data), placed at the head's pose of each frame. The imputer predicts a residual around
+this prior, and gets the gap to the nearest observation as an input, so next to observations it
+starts from interpolation and far from them from what the head tells.
 
 Layouts: head (..., T, 18) (signals.tracking), hands (..., T, 2, D) world frame, D = 9 or 3,
 visible (..., T, 2) bool. Gap features (..., T, 2, 3) = [visible, frames since the previous
