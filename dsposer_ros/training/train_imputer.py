@@ -220,7 +220,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 SHAPING_ARGS = ("data", "hand_repr", "window", "stride", "synthetic_n", "seed", "formulation",
-                "regimes", "no_augment", "subtract_z")
+                "regimes", "no_augment", "subtract_z", "obs_std_pos", "obs_std_rot")
 
 
 def setup(args: argparse.Namespace, ckpt: dict | None, ctx: DistContext
@@ -282,7 +282,8 @@ def train(args: argparse.Namespace, ctx: DistContext) -> list[dict]:
     ckpt = torch.load(ckpt_path, weights_only=False) if ckpt_path.exists() else None
     if ckpt is not None:  # the checkpoint decides everything that shapes the model and data
         for k in SHAPING_ARGS:
-            setattr(args, k, ckpt["train_args"][k])
+            setattr(args, k, ckpt["train_args"].get(k, getattr(args, k)))
+        args.prior = ckpt.get("prior_kind", "world")  # so the stored arguments say what was used
     torch.manual_seed(args.seed)
     cfg, prep, train, val = setup(args, ckpt, ctx)
     model = build_imputer(cfg)

@@ -97,6 +97,7 @@ def test_a_head_relative_prior_travels_from_training_to_the_node(tmp_path: Path)
     main(["--out", str(out), "--steps", "3", *TINY])  # resumed: the checkpoint's prior
     ckpt = torch.load(out / "ckpt.pt", weights_only=False)
     assert ckpt["step"] == 3 and ckpt["prior_kind"] == "head_relative"
+    assert ckpt["train_args"]["prior"] == "head_relative"  # the record says what was used
     export(["--ckpt", str(out / "ckpt.pt"), "--out", str(tmp_path / "m"), "--parity-windows",
             "0"])
     assert json.loads((tmp_path / "m" / "hand_imputer.json").read_text())["prior_kind"] == (
