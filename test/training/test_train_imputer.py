@@ -83,8 +83,9 @@ def test_reveal_spans_only_reveals_contiguous_spans() -> None:
 
 
 def test_a_head_relative_prior_travels_from_training_to_the_node(tmp_path: Path) -> None:
-    """--prior head_relative: in the checkpoint, kept on resume, in the exported JSON, and the
-    loaded imputer feeds the network that prior."""
+    """--prior head_relative: in the checkpoint, kept on resume (with the observation std, in the
+    stored arguments too), in the exported JSON, and the loaded imputer feeds the network that
+    prior."""
     import numpy as np
 
     from dsposer_ros.inference.hand_prior import prior_inputs
@@ -93,11 +94,13 @@ def test_a_head_relative_prior_travels_from_training_to_the_node(tmp_path: Path)
     from dsposer_ros.training.synthetic import make_windows
 
     out = tmp_path / "run"
-    main(["--out", str(out), "--steps", "2", "--prior", "head_relative", *TINY])
+    main(["--out", str(out), "--steps", "2", "--prior", "head_relative", "--obs-std-pos", "0.02",
+          *TINY])
     main(["--out", str(out), "--steps", "3", *TINY])  # resumed: the checkpoint's prior
     ckpt = torch.load(out / "ckpt.pt", weights_only=False)
     assert ckpt["step"] == 3 and ckpt["prior_kind"] == "head_relative"
     assert ckpt["train_args"]["prior"] == "head_relative"  # the record says what was used
+    assert ckpt["train_args"]["obs_std_pos"] == 0.02
     export(["--ckpt", str(out / "ckpt.pt"), "--out", str(tmp_path / "m"), "--parity-windows",
             "0"])
     assert json.loads((tmp_path / "m" / "hand_imputer.json").read_text())["prior_kind"] == (
