@@ -25,7 +25,7 @@ from dsposer_ros.inference.observation_check import (
 def check_windows(imp: Any, head: np.ndarray, hands: np.ndarray, visible: np.ndarray
                   ) -> list[tuple]:
     """The observation check's windows, per parity with a run to hide: (rows, check
-    visibility, graph inputs, world-frame prior, interpolant)."""
+    visibility, graph inputs, interpolant)."""
     out = []
     for parity in range(imp.blend.check_parities):
         vis_c, hidden = check_visibility(visible, parity)
@@ -34,7 +34,7 @@ def check_windows(imp: Any, head: np.ndarray, hands: np.ndarray, visible: np.nda
             h, g, v = head[rows], hands[rows], vis_c[rows]
             prior_c = hand_prior(h, g, v, imp.prior_offsets, imp.canon.forward_axis,
                                  imp.prior_kind)
-            out.append((rows, vis_c, imp.model_feed(h, g, v, prior_c)[0], prior_c,
+            out.append((rows, vis_c, imp.model_feed(h, g, v, prior_c)[0],
                         imp.interpolant(h, g, v, prior_c)))
     return out
 
@@ -43,7 +43,7 @@ def window_run_ratios(imp: Any, head: np.ndarray, hands: np.ndarray, visible: np
                       check: tuple) -> tuple[np.ndarray, ...]:
     """A check's run ratios (observation_check.run_ratios), (K, B, 2): every window of the
     batch, those without a hidden run having none."""
-    rows, vis_c, _, _, interp_c, member_mean, member_var = check
+    rows, vis_c, _, interp_c, member_mean, member_var = check
     frame = canonical_frame(head[rows], imp.canon.forward_axis, imp.canon.subtract_z)
     mean_c, ale_c, epi_c = restore_outputs(member_mean, member_var, imp.norm, frame)
     v = vis_c[rows]
