@@ -46,8 +46,9 @@ from dsposer_ros.inference.body_condition import (
     head_only_condition,
     select_variance,
 )
-from dsposer_ros.training.body_refiner import BodyRefiner, borrowed_residuals, from_regressor
-from dsposer_ros.training.body_regressor import BodyRegressor, RegressorConfig
+from dsposer_ros.training.body_model_start import starting_model
+from dsposer_ros.training.body_refiner import borrowed_residuals
+from dsposer_ros.training.body_regressor import RegressorConfig
 from dsposer_ros.training.body_vqvae import LossWeights, forward_kinematics, reconstruction_losses
 from dsposer_ros.training.distributed import (
     DistContext,
@@ -68,7 +69,7 @@ KEYS = ("head", "mean", "aleatoric", "epistemic", "body", "offsets")
 COND_STD_FLOOR = 0.05
 BODY_STD_FLOOR = 0.01  # as the VQ-VAE: some 6D dims are constant
 FIXED_ARGS = ("data", "guidance", "embedding_uncertainty", "head_only_share", "seed",
-              "refine_data", "init_from_regressor")  # fmt: skip
+              "refine_data", "init_from_regressor", "init_from")  # fmt: skip
 GENERATED = "generated/"  # key prefix of the generator's bodies (refiner training)
 
 
@@ -221,6 +222,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--init-from-regressor", type=Path, default=None, metavar="CKPT",
                    help="refiner: start as this trained regressor (its ckpt.pt) and give the "
                    "body itself, not a residual (training/body_refiner.py)")  # fmt: skip
+    p.add_argument("--init-from", type=Path, default=None, metavar="CKPT",
+                   help="fine-tune: start from this run's checkpoint (a regressor, or a refiner "
+                   "with --refine-data), its config, loss weights and normalisation, on --data, "
+                   "with a fresh optimiser and LR schedule")  # fmt: skip
     p.add_argument("--width", type=int, default=128)
     p.add_argument("--layers", type=int, default=3)
     p.add_argument("--heads", type=int, default=4)
@@ -253,27 +258,6 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def new_model(
-    cfg: RegressorConfig, args: argparse.Namespace, ckpt: dict | None, refine: bool
-) -> torch.nn.Module:  # fmt: skip
-    """The regressor, or the refiner: resumed in its checkpoint's output form, or started from
-    --init-from-regressor's weights."""
-    if not refine:
-        if args.init_from_regressor is not None:
-            raise SystemExit("--init-from-regressor is for the refiner (with --refine-data)")
-        return BodyRegressor(cfg)
-    if ckpt is not None:
-        return BodyRefiner(cfg, output=ckpt.get("refiner_output") or "residual")
-    if args.init_from_regressor is None:
-        return BodyRefiner(cfg)
-    start = torch.load(args.init_from_regressor, map_location="cpu", weights_only=False)
-    if start.get("model_kind", "regressor") != "regressor":
-        raise SystemExit(f"{args.init_from_regressor} is not a regressor checkpoint")
-    regressor = BodyRegressor(RegressorConfig(**start["model_config"]))
-    regressor.load_state_dict(start["model"])
-    return from_regressor(regressor)
-
-
 def _config(args: argparse.Namespace) -> RegressorConfig:
     return RegressorConfig(
         width=args.width,
@@ -304,10 +288,6 @@ def train(args: argparse.Namespace, ctx: DistContext | None = None) -> list[dict
         for k in FIXED_ARGS:
             value = ckpt["train_args"].get(k)  # refine_data: absent before the refiner
             setattr(args, k, tuple(value) if k == "guidance" else value)
-        cfg = RegressorConfig(**ckpt["model_config"])
-        weights = LossWeights(**ckpt["loss_weights"])
-    else:
-        cfg, weights = _config(args), _weights(args)
     for mode in args.guidance:
         if mode not in GUIDANCE_MODES:
             raise SystemExit(f"--guidance: unknown mode {mode!r}; expected {GUIDANCE_MODES}")
@@ -319,8 +299,8 @@ def train(args: argparse.Namespace, ctx: DistContext | None = None) -> list[dict
     data = load_windows(args.data, args.limit, args.refine_data)
     val = load_windows(args.val, None, args.refine_val if refine else None)
     val_cond = val_conditions(val, args)
-    model = new_model(cfg, args, ckpt, refine)
-    if ckpt is None and args.init_from_regressor is None:
+    model, cfg, weights, fresh = starting_model(args, ckpt, refine, _config(args), _weights(args))
+    if fresh:
         model.set_normalisation(*fit_normalisation(data, args))
     cfg = model.cfg
     if ctx.is_main:

@@ -219,3 +219,39 @@ def test_a_refiner_started_from_a_regressor_gives_the_regressors_body(
     assert meta["refiner"]["output"] == "body" and meta["refiner"]["parity"]["max_abs_body"] < 1e-4
     with pytest.raises(SystemExit, match="refiner"):
         main([*reg_args[:5], str(tmp_path / "c"), *start, *TINY])
+
+
+def test_fine_tuning_starts_from_a_checkpoint_on_new_data(files, tmp_path: Path) -> None:
+    main(_args(files, tmp_path / "a", 3, "--lr", "3e-3"))
+    start = torch.load(tmp_path / "a" / "ckpt.pt", weights_only=False)
+    new_data, new_gen = _windows_with_generated(tmp_path, 8, 2)  # other windows, other statistics
+    tuned_args = [*_args(files, tmp_path / "ft", 2), "--width", "32",
+                  "--init-from", str(tmp_path / "a" / "ckpt.pt")]  # fmt: skip
+    tuned_args[tuned_args.index("--data") + 1] = str(new_data)
+    tuned_args[tuned_args.index("--refine-data") + 1] = str(new_gen)
+    main(tuned_args)
+    tuned = torch.load(tmp_path / "ft" / "ckpt.pt", weights_only=False)
+    # the starting run's size, form and normalisation; a schedule of its own from step 0
+    assert tuned["step"] == 2 and tuned["model_config"] == start["model_config"]
+    assert tuned["train_args"]["init_from"] == str(tmp_path / "a" / "ckpt.pt")
+    for key in ("cond_mean", "cond_std", "residual_std"):
+        assert torch.equal(tuned["model"][key], start["model"][key])
+    assert not torch.equal(tuned["model"]["embed.weight"], start["model"]["embed.weight"])
+    fresh_args = tuned_args[:-2]  # without --init-from
+    fresh_args[fresh_args.index("--out") + 1] = str(tmp_path / "fresh")
+    main(fresh_args)
+    fresh = torch.load(tmp_path / "fresh" / "ckpt.pt", weights_only=False)
+    assert not torch.equal(fresh["model"]["cond_mean"], start["model"]["cond_mean"])
+
+    # a regressor is fine-tuned the same way; the kinds do not mix
+    reg = ["--data", str(files["data"]), "--val", str(files["val"]), "--steps", "2", *TINY]
+    main([*reg, "--out", str(tmp_path / "reg")])
+    main([*reg, "--out", str(tmp_path / "reg_ft"), "--init-from", str(tmp_path / "reg/ckpt.pt")])
+    assert torch.load(tmp_path / "reg_ft/ckpt.pt", weights_only=False)["model_kind"] == "regressor"
+    with pytest.raises(SystemExit, match="not a refiner checkpoint"):
+        main([*_args(files, tmp_path / "x", 2), "--init-from", str(tmp_path / "reg/ckpt.pt")])
+    with pytest.raises(SystemExit, match="not a regressor checkpoint"):
+        main([*reg, "--out", str(tmp_path / "y"), "--init-from", str(tmp_path / "a/ckpt.pt")])
+    with pytest.raises(SystemExit, match="exclude each other"):
+        main([*_args(files, tmp_path / "z", 2), "--init-from", str(tmp_path / "a/ckpt.pt"),
+              "--init-from-regressor", str(tmp_path / "reg/ckpt.pt")])  # fmt: skip
