@@ -20,6 +20,8 @@ DELEGATED = {
     "export-imputer": ("dsposer_ros.training.export_imputer", "export a checkpoint to ONNX"),
     "evaluate-imputer": ("dsposer_ros.evaluation.imputation",
                          "evaluate imputation per subset and visibility regime"),
+    "imputer-by-take": ("dsposer_ros.evaluation.imputer_by_take",
+                        "an imputer's invisible-frame error per take, against another"),
     "fit-imputer-blend": ("dsposer_ros.evaluation.blend_fit",
                           "fit the imputer's blend with interpolation on the validation split"),
     "fit-imputer-head-blend": ("dsposer_ros.evaluation.head_blend_fit",
