@@ -4,6 +4,9 @@
         git show 3eb9e33:models/hand_imputer/hand_imputer.$f > OLD/hand_imputer.$f; done
     python docs/benchmarks/imputer_s26/per_take.py OLD models/hand_imputer > per_take_test.txt
 
+(Session 27 made this a command: `dsposer imputer-by-take --model NEW --against OLD --out F.json`,
+which groups windows by their whole take name.)
+
 "never-seen window": frames of a hand that is not seen anywhere in its 40-frame window (the
 network answers from the head alone); "anchored": the other invisible frames.
 """
