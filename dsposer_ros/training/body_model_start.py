@@ -40,7 +40,7 @@ def starting_model(
         raise SystemExit("--init-from-regressor is for the refiner (with --refine-data)")
     if init_from is not None and args.init_from_regressor is not None and ckpt is None:
         raise SystemExit("--init-from and --init-from-regressor exclude each other")
-    start = ckpt if ckpt is not None else None
+    start = ckpt
     if start is None and init_from is not None:
         start = load_checkpoint(init_from, kind)
     if start is not None:  # resumed or fine-tuned: the checkpoint's form, config and weights
